@@ -1,0 +1,135 @@
+"""`make bench`: speed benchmarks, written to reports/<profile>/bench.md (SPEC section 7).
+
+Every figure is a median over repeated runs on this machine, in one process with one thread
+per library, so that "per core" means what it says.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import statistics
+import time
+from pathlib import Path
+
+for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import numpy as np  # noqa: E402
+
+from socialwm import io  # noqa: E402
+from socialwm.config import load_params  # noqa: E402
+from socialwm.pipeline import machine_description  # noqa: E402
+from socialwm.report.figures import md_table  # noqa: E402
+
+PAPER_TRANSITIONS = 463_645
+PAPER_EPISODES = 11_676
+
+
+def bench_sim(sim_cfg, size: int, steps: int, repeats: int, collect_cfg=None) -> dict:
+    """Env steps per second with rendering at size x size (collect mode, behaviour policy).
+
+    With `collect_cfg`, times the real collection loop (policy + step + JPEG) instead."""
+    from socialwm.baselines.route_follower import RouteFollower
+    from socialwm.collect import BehaviourPolicy, run_episode
+    from socialwm.sim.env import SocialNavEnv
+
+    cfg = dataclasses.replace(sim_cfg, camera=dataclasses.replace(sim_cfg.camera, width=size, height=size),
+                              humans=dataclasses.replace(sim_cfg.humans, min_count=sim_cfg.humans.max_count))
+    env = SocialNavEnv(cfg, mode="collect")
+    rates = []
+    for r in range(repeats):
+        n, seed = 0, 1000 * r
+        if collect_cfg is not None:
+            policy = BehaviourPolicy(cfg.robot, collect_cfg, np.random.default_rng(r))
+            t0 = time.perf_counter()
+            while n < steps:
+                ep = run_episode(env, policy, seed, seed % 8, collect_cfg.max_steps, collect_cfg.jpeg_quality)
+                n += len(ep["nominal"]) + 1
+                seed += 1
+        else:
+            follower = RouteFollower(cfg.robot)
+            _, info = env.reset(seed=seed, options={"scene_index": 0})
+            t0 = time.perf_counter()
+            while n < steps:
+                _, _, term, trunc, info = env.step(follower.act(info))
+                n += 1
+                if term or trunc:
+                    seed += 1
+                    follower.reset()
+                    _, info = env.reset(seed=seed, options={"scene_index": seed % 8})
+        rates.append(n / (time.perf_counter() - t0))
+    env.close()
+    return dict(size=size, steps_per_s=statistics.median(rates), runs=repeats, humans=cfg.humans.max_count)
+
+
+def bench_encoders(enc_cfg, sizes: list[int]) -> list[dict]:
+    import torch
+
+    from socialwm.encode_cache import bench_encoder
+
+    torch.set_num_threads(os.cpu_count() or 1)  # encoding uses every core, as stage 02 does
+    out = []
+    for size in sizes:
+        res = bench_encoder(dataclasses.replace(enc_cfg, image_size=size), image_size=size, batch=64)
+        out.append(dict(size=size, **res))
+    return out
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description="Social-WM benchmarks")
+    parser.add_argument("--profile", default="default")
+    parser.add_argument("--params", default="params.yaml")
+    parser.add_argument("--artifacts", default="artifacts")
+    parser.add_argument("--reports", default="reports")
+    parser.add_argument("--steps", type=int, default=1500)
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--quick", action="store_true", help="few steps (smoke test of the benchmark itself)")
+    args = parser.parse_args(argv)
+    if args.quick:
+        args.steps, args.repeats = 60, 1
+    params = load_params(args.params, args.profile)
+    sim_cfg, collect_cfg = params["sim"], params["collect"]
+    default_size = sim_cfg.camera.width
+    sizes = sorted({default_size, 128, 224})
+    cores = os.cpu_count() or 1
+
+    sim_rows = [bench_sim(sim_cfg, s, args.steps, args.repeats) for s in sizes]
+    coll_224 = bench_sim(sim_cfg, 224, args.steps, args.repeats, collect_cfg=collect_cfg)
+    projected_h = PAPER_TRANSITIONS / (coll_224["steps_per_s"] * min(cores, 2)) / 3600
+
+    enc_rows = []
+    try:
+        enc_rows = bench_encoders(dataclasses.replace(params["encoder"], name="efficientnet_lite0"),
+                                  sorted({params["encoder"].image_size, 224}))
+    except ImportError as err:  # encoders not in this checkout
+        print(f"skipping encoder benchmark: {err}")
+
+    goals = {128: 800, 224: 250}
+    lines = [f"# Benchmarks (profile `{args.profile}`)", "",
+             f"Machine: {machine_description()}. Medians over {args.repeats} runs of {args.steps} steps, "
+             "one process, one thread per library.", "",
+             "## Simulator (env.step with rendering, max humans, route-follower actions)", "",
+             md_table(["resolution", "steps/s (one core)", "goal"],
+                      [[f"{r['size']}x{r['size']}", round(r["steps_per_s"], 1), goals.get(r["size"], "-")]
+                       for r in sim_rows]), "",
+             f"Collection loop at 224x224 (behaviour policy + step + JPEG): "
+             f"{coll_224['steps_per_s']:.1f} steps/s per core. Projected time to collect the paper-scale "
+             f"dataset ({PAPER_EPISODES} episodes, {PAPER_TRANSITIONS} transitions) on 2 cores: "
+             f"**{projected_h:.2f} h**.", ""]
+    if enc_rows:
+        lines += [f"## Frozen encoder (efficientnet_lite0, {cores} torch threads)", "",
+                  md_table(["input", "images/s at batch 64", "latency at batch 1 [ms]"],
+                           [[f"{r['size']}x{r['size']}", round(r.get("images_per_s", float("nan")), 1),
+                             round(r.get("latency_ms", float("nan")), 2)] for r in enc_rows]), ""]
+    out = Path(args.reports) / args.profile / "bench.md"
+    io.write_text(out, "\n".join(lines))
+    io.write_json(out.with_suffix(".json"), dict(sim=sim_rows, collect_224=coll_224, projected_paper_collect_h=projected_h,
+                                                 encoders=enc_rows, machine=machine_description()))
+    print("\n".join(lines))
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()

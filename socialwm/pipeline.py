@@ -1,0 +1,204 @@
+"""What the stages share: the stage table, params stamps, paths, logging and `run.json`.
+
+A stage script is::
+
+    with pipeline.stage("collect") as run:
+        cfg = run.params["collect"]          # typed config objects
+        ...write under run.out_dir...
+        run.summary(episodes=..., transitions=...)
+
+`stage()` parses ``--profile``, loads and validates params.yaml, opens a log file beside the
+stage's artifacts, records the stage's wall time in ``reports/<profile>/run.json`` and turns known
+user errors (bad params, missing artifacts) into one line on stderr and exit code 2.
+"""
+from __future__ import annotations
+
+import argparse
+import contextlib
+import datetime as dt
+import json
+import logging
+import os
+import platform
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterator
+
+from socialwm import io
+from socialwm.config import ParamsError, load_params, resolve_raw
+
+ROOT = Path(__file__).resolve().parent.parent
+
+# Stage name -> the params sections whose change makes it stale. Code and input artifacts
+# are tracked by the Makefile; this is only the params half of the staleness rule.
+STAGE_SECTIONS: dict[str, tuple[str, ...]] = {
+    "collect": ("sim", "collect"),
+    "encode_cache": ("encoder", "encode_cache"),
+}
+
+
+def stamp_text(params_path: str | Path, profile: str, stage_name: str) -> str:
+    merged = resolve_raw(params_path, profile)
+    load_params(params_path, profile)  # validates every section, not only this stage's
+    body = {section: merged.get(section, {}) for section in STAGE_SECTIONS[stage_name]}
+    return json.dumps(body, indent=2, sort_keys=True) + "\n"
+
+
+def write_stamps(params_path: str | Path, profile: str, stamp_dir: str | Path,
+                 stages: list[str] | None = None) -> list[str]:
+    """Write one stamp per stage, touching a file only when its resolved sections changed."""
+    stamp_dir = Path(stamp_dir)
+    changed = []
+    for stage_name in stages or list(STAGE_SECTIONS):
+        if stage_name not in STAGE_SECTIONS:
+            raise ParamsError(f"unknown stage '{stage_name}' (known: {', '.join(STAGE_SECTIONS)})")
+        path = stamp_dir / f"{stage_name}.params.json"
+        text = stamp_text(params_path, profile, stage_name)
+        if not path.exists() or path.read_text() != text:
+            io.write_text(path, text)
+            changed.append(stage_name)
+    return changed
+
+
+def machine_description() -> str:
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    gpu = ""
+    try:
+        import torch
+
+        if torch.cuda.is_available():
+            gpu = f", GPU {torch.cuda.get_device_name(0)}"
+    except Exception:  # torch missing or broken CUDA: the CPU description still holds
+        pass
+    return f"{os.cpu_count()} cores ({cpu}), {platform.system()} {platform.release()}{gpu}"
+
+
+def git_commit() -> str:
+    try:
+        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True, timeout=10)
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
+                               capture_output=True, text=True, timeout=10).stdout.strip()
+        return out.stdout.strip() + ("-dirty" if dirty else "") if out.returncode == 0 else "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+@dataclass
+class StageRun:
+    name: str
+    profile: str
+    params: dict[str, Any]
+    out_dir: Path
+    report_dir: Path
+    artifacts_root: Path
+    log: logging.Logger
+    extra_args: argparse.Namespace
+    results: dict[str, Any] = field(default_factory=dict)
+
+    def artifact(self, stage_name: str, *parts: str) -> Path:
+        """Path inside an earlier stage's artifact folder."""
+        return self.artifacts_root / stage_name / Path(*parts)
+
+    def summary(self, **values: Any) -> None:
+        self.results.update(values)
+
+
+def _update_run_json(report_dir: Path, profile: str, stage_name: str, seconds: float, started: str) -> None:
+    path = report_dir / "run.json"
+    try:
+        run = json.loads(path.read_text()) if path.exists() else {}
+    except json.JSONDecodeError:
+        run = {}
+    stages = run.get("stages", {})
+    stages[stage_name] = round(seconds, 2)
+    run.update(
+        git_commit=git_commit(),
+        profile=profile,
+        machine=machine_description(),
+        stages=stages,
+        started=run.get("started", started),
+        finished=dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
+    )
+    io.write_json(path, run)
+
+
+@contextlib.contextmanager
+def stage(name: str, argv: list[str] | None = None, add_args=None) -> Iterator[StageRun]:
+    parser = argparse.ArgumentParser(description=f"Social-WM stage {name}")
+    parser.add_argument("--profile", default=os.environ.get("PROFILE", "default"))
+    parser.add_argument("--params", default=str(ROOT / "params.yaml"))
+    parser.add_argument("--artifacts", default=str(ROOT / "artifacts"))
+    parser.add_argument("--reports", default=str(ROOT / "reports"))
+    if add_args:
+        add_args(parser)
+    args = parser.parse_args(argv)
+    try:
+        params = load_params(args.params, args.profile)
+    except ParamsError as err:
+        print(f"error: {err}", file=sys.stderr)
+        raise SystemExit(2) from None
+    artifacts_root = Path(args.artifacts) / args.profile
+    out_dir = artifacts_root / name
+    report_dir = Path(args.reports) / args.profile
+    out_dir.mkdir(parents=True, exist_ok=True)
+    report_dir.mkdir(parents=True, exist_ok=True)
+
+    log = logging.getLogger(f"socialwm.{name}")
+    log.setLevel(logging.INFO)
+    log.handlers.clear()
+    fmt = logging.Formatter("%(asctime)s %(levelname)s %(message)s", "%H:%M:%S")
+    fh = logging.FileHandler(out_dir / "stage.log", mode="w")
+    fh.setFormatter(fmt)
+    log.addHandler(fh)
+    sh = logging.StreamHandler(sys.stderr)
+    sh.setFormatter(logging.Formatter("[%(name)s] %(message)s"))
+    log.addHandler(sh)
+    log.propagate = False
+
+    run = StageRun(name, args.profile, params, out_dir, report_dir, artifacts_root, log, args)
+    started = dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")
+    t0 = time.perf_counter()
+    try:
+        yield run
+    except (ParamsError, FileNotFoundError, ValueError) as err:
+        if os.environ.get("SOCIALWM_DEBUG"):
+            raise
+        log.error("%s", err)
+        print(f"error: {err}", file=sys.stderr)
+        raise SystemExit(2) from None
+    seconds = time.perf_counter() - t0
+    _update_run_json(report_dir, args.profile, name, seconds, started)
+    parts = ", ".join(f"{k}={v}" for k, v in run.results.items())
+    log.info("done in %.1f s%s", seconds, f": {parts}" if parts else "")
+
+
+def main_stamps(argv: list[str] | None = None) -> None:
+    """`python -m socialwm.pipeline stamps --profile P --out DIR`: refresh the params stamps."""
+    parser = argparse.ArgumentParser()
+    parser.add_argument("command", choices=["stamps"])
+    parser.add_argument("--profile", default="default")
+    parser.add_argument("--params", default=str(ROOT / "params.yaml"))
+    parser.add_argument("--stage", action="append", help="only this stage's stamp (repeatable)")
+    parser.add_argument("--out", required=True)
+    args = parser.parse_args(argv)
+    try:
+        changed = write_stamps(args.params, args.profile, args.out, args.stage)
+    except ParamsError as err:
+        print(f"error: {err}", file=sys.stderr)
+        raise SystemExit(2) from None
+    if changed:
+        print(f"params changed: {', '.join(changed)} will rerun")
+
+
+if __name__ == "__main__":
+    main_stamps()

@@ -1,0 +1,1 @@
+"""Markdown reports and figures generated from artifacts (never from hand-typed numbers)."""

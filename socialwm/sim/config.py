@@ -1,0 +1,101 @@
+"""Typed, frozen configuration of the simulator. No file reading here: the lead's
+`socialwm/config.py` builds these from params.yaml and validates each field against the
+bounds in its `metadata` ("min", "max", "choices")."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+
+def _f(default, lo=None, hi=None, choices=None, **kw):
+    meta = {}
+    if lo is not None:
+        meta["min"] = lo
+    if hi is not None:
+        meta["max"] = hi
+    if choices is not None:
+        meta["choices"] = tuple(choices)
+    return field(default=default, metadata=meta, **kw)
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """Forward pinhole camera on the robot."""
+    width: int = _f(128, 16, 1024)
+    height: int = _f(128, 16, 1024)
+    hfov_deg: float = _f(90.0, 30.0, 150.0)
+    camera_height_m: float = _f(1.0, 0.2, 2.0)
+    wall_height_m: float = _f(2.5, 1.0, 5.0)
+    human_height_m: float = _f(1.75, 0.5, 2.5)
+    max_depth_m: float = _f(20.0, 1.0, 100.0)
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    """Disc robot; the action is a body-frame displacement (fwd, lat, yaw) per step."""
+    radius_m: float = _f(0.25, 0.05, 1.0)
+    fwd_min_m: float = _f(-0.1, -1.0, 0.0)
+    fwd_max_m: float = _f(0.25, 0.01, 1.0)
+    lat_max_m: float = _f(0.1, 0.0, 1.0)
+    yaw_max_rad: float = _f(0.35, 0.01, 3.14)
+    step_s: float = _f(0.25, 0.01, 2.0)
+    physics_substeps: int = _f(4, 1, 64)
+
+
+@dataclass(frozen=True)
+class HumanConfig:
+    """Pedestrians: ORCA discs walking waypoint routes.
+
+    robot_awareness in [0, 1]: how strongly humans avoid the robot (humans' ORCA sees the robot
+    as a disc of awareness * (robot radius + 0.2 m); 0 = humans ignore the robot).
+    oncoming_prob / crossing_prob: fraction of humans spawned ahead on the robot's route walking
+    back toward its start / crossing its route; the rest wander between random anchors.
+    max_count applies to the home family, transfer_max_count to the transfer family."""
+    radius_m: float = _f(0.3, 0.1, 0.6)
+    speed_m_per_step: float = _f(0.25, 0.0, 1.0)
+    speed_jitter: float = _f(0.2, 0.0, 0.9)
+    min_count: int = _f(0, 0, 32)
+    max_count: int = _f(6, 0, 32)
+    transfer_max_count: int = _f(8, 0, 32)
+    robot_awareness: float = _f(0.7, 0.0, 1.0)
+    oncoming_prob: float = _f(0.5, 0.0, 1.0)
+    crossing_prob: float = _f(0.4, 0.0, 1.0)
+    orca_time_horizon_s: float = _f(1.0, 0.1, 10.0)
+    orca_neighbor_dist_m: float = _f(4.0, 0.5, 20.0)
+    stuck_steps: int = _f(12, 2, 200)
+
+
+@dataclass(frozen=True)
+class EpisodeConfig:
+    """Episode sampling, termination and reward.
+    reward = (geodesic distance decrease, m) - collision_penalty * collision."""
+    geodesic_min_m: float = _f(3.0, 0.5, 50.0)
+    geodesic_max_m: float = _f(12.0, 1.0, 100.0)
+    max_steps: int = _f(500, 1, 100000)
+    success_radius_m: float = _f(0.2, 0.01, 2.0)
+    collision_dist_m: float = _f(0.55, 0.1, 2.0)
+    personal_space_m: float = _f(1.0, 0.1, 5.0)
+    collision_penalty: float = _f(1.0, 0.0, 100.0)
+
+
+@dataclass(frozen=True)
+class GateConfig:
+    """Keep-out gate (collect mode only)."""
+    distance_m: float = _f(0.7, 0.0, 3.0)
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    family: str = _f("home", choices=("home", "transfer"))
+    split: str = _f("train", choices=("train", "val", "test"))
+    n_scenes: int = _f(200, 1, 100000)
+    grid_res_m: float = _f(0.1, choices=(0.05, 0.1))
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    robot: RobotConfig = field(default_factory=RobotConfig)
+    humans: HumanConfig = field(default_factory=HumanConfig)
+    episode: EpisodeConfig = field(default_factory=EpisodeConfig)
+    gate: GateConfig = field(default_factory=GateConfig)
+
+
+def max_humans(cfg: SimConfig) -> int:
+    """Maximum human count of the configured family."""
+    return cfg.humans.transfer_max_count if cfg.family == "transfer" else cfg.humans.max_count

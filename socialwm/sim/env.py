@@ -1,0 +1,328 @@
+"""SocialNav-v0: the Gymnasium environment (SPEC section 3).
+
+Step order: humans move first (seeing the robot at x_t); then, in collect mode, the keep-out
+gate cuts the command's translation to the largest safe fraction; the robot moves in pymunk
+(sliding on walls), yaw always executes fully; then the camera renders x_{t+1}.
+
+reward = geodesic_to_goal(x_t) - geodesic_to_goal(x_{t+1}) - collision_penalty * collision.
+terminated: success (centre within success_radius_m of the goal), or a human collision in
+eval mode; truncated at max_steps.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import gymnasium as gym
+from gymnasium import spaces
+
+from socialwm.sim import geodesic as G
+from socialwm.sim.config import SimConfig, max_humans
+from socialwm.sim.humans import Crowd, spawn_humans
+from socialwm.sim.robot import RobotPhysics, body_frame_f
+from socialwm.sim.scene import make_scene
+
+MODES = ("collect", "eval")
+XY_LIMIT_M = 1000.0
+_PI32 = np.float32(np.pi)
+
+
+def gate_fraction_xy(x: float, y: float, dx: float, dy: float, humans, gate_m: float) -> float:
+    """gate_fraction with Python floats; humans an iterable of (x, y) pairs."""
+    dd = dx * dx + dy * dy
+    if dd <= 0.0:
+        return 1.0
+    g2 = gate_m * gate_m
+    best = 1.0
+    for hx, hy in humans:
+        wx = x - hx
+        wy = y - hy
+        wd = wx * dx + wy * dy
+        if wd >= 0:                              # not approaching: no limit
+            continue
+        ww = wx * wx + wy * wy
+        if ww < g2:                              # inside and approaching: no translation
+            return 0.0
+        disc = wd * wd - dd * (ww - g2)
+        if disc > 0:
+            t1 = (-wd - math.sqrt(disc)) / dd
+            if t1 < 1.0:
+                s = min(max(t1 - 1e-7, 0.0), 1.0)
+                if s < best:
+                    best = s
+    return best
+
+
+def gate_fraction(p0: np.ndarray, d: np.ndarray, humans: np.ndarray, gate_m: float) -> float:
+    """Largest s in [0,1] such that along p0 + t*d, t in [0,s], no human at `humans` (N,2)
+    gets closer than gate_m, and no human already closer than gate_m gets any closer."""
+    h = np.asarray(humans, np.float64).reshape(-1, 2).tolist()
+    return gate_fraction_xy(float(p0[0]), float(p0[1]), float(d[0]), float(d[1]), h,
+                            float(gate_m))
+
+
+def gate_violated_xy(x0, y0, x1, y1, humans, gate_m, tol=1e-7) -> bool:
+    """gate_violated with Python floats; humans an iterable of (x, y) pairs."""
+    for hx, hy in humans:
+        d0 = math.hypot(hx - x0, hy - y0)
+        d1 = math.hypot(hx - x1, hy - y1)
+        if d1 < min(gate_m, d0) - tol:
+            return True
+    return False
+
+
+def gate_violated(p0, p1, humans, gate_m, tol=1e-7) -> bool:
+    """True when the move p0 -> p1 ends closer than min(gate_m, previous distance) to a human."""
+    h = np.asarray(humans, np.float64).reshape(-1, 2).tolist()
+    return gate_violated_xy(float(p0[0]), float(p0[1]), float(p1[0]), float(p1[1]), h,
+                            float(gate_m), tol)
+
+
+class SocialNavCore:
+    """Simulator without rendering or Gymnasium plumbing."""
+
+    def __init__(self, cfg: SimConfig, mode: str = "collect"):
+        if mode not in MODES:
+            raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+        self.cfg, self.mode = cfg, mode
+        self._physics = {}             # scene_id -> RobotPhysics
+        self._goal_fields = {}         # (scene_id, goal) -> Field, small LRU
+        self.scene = None
+
+    # ----------------------------------------------------------------- reset
+    def reset(self, rng: np.random.Generator, scene_index=None, episode=None) -> dict:
+        cfg, rc = self.cfg, self.cfg.robot
+        res = cfg.grid_res_m
+        fresh = None
+        if episode is not None:
+            scene_index = int(episode["scene_index"])
+        elif scene_index is None:
+            scene_index = int(rng.integers(cfg.n_scenes))
+        self.scene = scene = make_scene(cfg.family, cfg.split, int(scene_index))
+        grid = G.get_grid(scene, rc.radius_m, res)
+        if episode is None:
+            ep_seed = int(rng.integers(2**31 - 1))
+            erng = np.random.default_rng(ep_seed)
+            start, goal, field = G.sample_start_goal(
+                grid, erng, cfg.episode.geodesic_min_m, cfg.episode.geodesic_max_m,
+                min_clearance_m=rc.radius_m + 0.1)
+            self._goal_fields[(scene.scene_id, tuple(goal))] = field
+            start_pose = np.array([start[0], start[1], erng.uniform(-np.pi, np.pi)])
+            route, route_len = G.route(field, start)
+            fresh = (field, route, route_len)        # the episode's route, reused below
+            n_h = int(erng.integers(cfg.humans.min_count, max_humans(cfg) + 1))
+            humans = spawn_humans(scene, cfg.humans, res, erng, n_h, start_pose, route,
+                                  speed_ratio=rc.fwd_max_m / 0.25)
+            episode = {"family": cfg.family, "split": cfg.split, "scene_index": int(scene_index),
+                       "scene_id": scene.scene_id, "seed": ep_seed,
+                       "start": start_pose.tolist(), "goal": [float(goal[0]), float(goal[1])],
+                       "humans": humans}
+        else:
+            if episode.get("family", cfg.family) != cfg.family or \
+                    episode.get("split", cfg.split) != cfg.split:
+                raise ValueError("episode spec is for %s/%s but the env is %s/%s" % (
+                    episode.get("family"), episode.get("split"), cfg.family, cfg.split))
+            goal = np.asarray(episode["goal"], np.float64)
+            start_pose = np.asarray(episode["start"], np.float64)
+        self._spec = episode
+        key = (scene.scene_id, tuple(np.asarray(episode["goal"], np.float64)))
+        if key not in self._goal_fields:
+            if len(self._goal_fields) > 64:
+                self._goal_fields.clear()
+            self._goal_fields[key] = G.distance_field(grid, np.asarray(episode["goal"]))
+        self.field = self._goal_fields[key]
+        self.goal = np.asarray(episode["goal"], np.float64)
+        self._goal_xy = (float(self.goal[0]), float(self.goal[1]))
+        if fresh is not None and fresh[0] is self.field:
+            self.route, self.route_length_m = fresh[1], fresh[2]
+        else:
+            self.route, self.route_length_m = G.route(self.field, start_pose[:2])
+        if scene.scene_id not in self._physics:
+            if len(self._physics) > 32:
+                self._physics.clear()
+            self._physics[scene.scene_id] = RobotPhysics(scene.walls, rc.radius_m, rc.step_s,
+                                                         rc.physics_substeps, grid,
+                                                         G.get_wall_probe(scene, res))
+        self.physics = self._physics[scene.scene_id]
+        self.physics.reset(start_pose)
+        self.crowd = Crowd(scene, cfg.humans, res, rc.step_s, rc.radius_m, episode["humans"],
+                           np.random.default_rng([int(episode["seed"]), 1]))
+        self.humans = self.crowd.pos.copy()
+        self.robot_vel = (0.0, 0.0)
+        self.steps = 0
+        self.geodesic = self.field.distance(start_pose[:2])
+        self.done = False
+        return self._info(np.zeros(3), np.zeros(3), False, False, False, 1.0,
+                          self._min_human_dist(*self.physics.pose[:2].tolist()))
+
+    def episode_spec(self) -> dict:
+        return self._spec
+
+    # ------------------------------------------------------------------ step
+    def _min_human_dist(self, x: float, y: float) -> float:
+        return min((math.hypot(hx - x, hy - y) for hx, hy in self.humans.tolist()),
+                   default=float("inf"))
+
+    def step(self, action) -> tuple[dict, float, bool, bool]:
+        cfg, rc = self.cfg, self.cfg.robot
+        a0, a1, a2 = np.asarray(action, np.float64).reshape(3).tolist()
+        a0 = min(max(a0, rc.fwd_min_m), rc.fwd_max_m)
+        a1 = min(max(a1, -rc.lat_max_m), rc.lat_max_m)
+        a2 = min(max(a2, -rc.yaw_max_rad), rc.yaw_max_rad)
+        physics = self.physics
+        x0, y0, th0 = physics.pose.tolist()
+        self.humans = self.crowd.step((x0, y0), self.robot_vel)
+        hum = self.humans.tolist()
+        c, s = math.cos(th0), math.sin(th0)
+        dx, dy = c * a0 - s * a1, s * a0 + c * a1
+        moving = dx * dx + dy * dy > 1e-18
+        frac = 1.0
+        gate_m = cfg.gate.distance_m
+        collect = self.mode == "collect"
+        if collect and moving:
+            frac = gate_fraction_xy(x0, y0, dx, dy, hum, gate_m)
+        if frac > 0:
+            pose1, contact = physics.move_xy(frac * dx, frac * dy, a2)
+        else:
+            pose1, contact = physics.move_xy(0.0, 0.0, a2)
+        if collect and frac > 0 and gate_violated_xy(x0, y0, pose1[0], pose1[1], hum, gate_m):
+            lo, hi = 0.0, frac                      # wall sliding deflected into the gate
+            pose0 = np.array([x0, y0, th0])
+            best = (np.array([x0, y0, pose1[2]]), False)
+            for _ in range(10):
+                mid = 0.5 * (lo + hi)
+                physics.set_pose(pose0)
+                p, cont = physics.move_xy(mid * dx, mid * dy, a2)
+                if gate_violated_xy(x0, y0, p[0], p[1], hum, gate_m):
+                    hi = mid
+                else:
+                    lo, best = mid, (p, cont)
+            frac = lo
+            pose1, contact = best                   # keep the accepted simulation result
+            physics.set_pose(pose1)
+        x1, y1, th1 = pose1.tolist()
+        blocked = bool(moving and frac < 1 - 1e-6)
+        realized = body_frame_f(x0, y0, th0, x1, y1, th1)
+        self.robot_vel = ((x1 - x0) / rc.step_s, (y1 - y0) / rc.step_s)
+        self.steps += 1
+        geo = self.field.distance((x1, y1))
+        hd = self._min_human_dist(x1, y1)
+        collision = bool(hd < cfg.episode.collision_dist_m)
+        success = bool(math.hypot(x1 - self._goal_xy[0], y1 - self._goal_xy[1])
+                       <= cfg.episode.success_radius_m)
+        reward = float(self.geodesic - geo) - cfg.episode.collision_penalty * collision
+        if not math.isfinite(reward):
+            reward = -cfg.episode.collision_penalty * collision
+        self.geodesic = geo
+        terminated = success or (collision and self.mode == "eval")
+        truncated = (not terminated) and self.steps >= cfg.episode.max_steps
+        info = self._info((a0, a1, a2), realized, blocked, collision, contact, frac, hd)
+        info["success"] = success
+        return info, reward, bool(terminated), bool(truncated)
+
+    def _info(self, nominal, realized, blocked, collision, contact, frac, min_hd) -> dict:
+        return {
+            "robot_pose": self.physics.pose.copy(),
+            "humans": self.humans.copy(),
+            "goal": self.goal.copy(),
+            "geodesic_to_goal": float(self.geodesic),
+            "realized_action": np.array(realized, np.float64),
+            "nominal_action": np.array(nominal, np.float64),
+            "gate_fraction": float(frac),
+            "blocked": bool(blocked),
+            "collision": bool(collision),
+            "wall_contact": bool(contact),
+            "min_human_dist": float(min_hd),
+            "route": self.route.copy(),
+            "route_length_m": float(self.route_length_m),
+            "scene_id": self.scene.scene_id,
+            "step": int(self.steps),
+            "success": False,
+        }
+
+
+class SocialNavEnv(gym.Env):
+    """Gymnasium env. obs: rgb (H,W,3) uint8, pose (3,) float32 x,y,yaw, goal (2,) float32.
+    action: (fwd_m, lat_m, yaw_rad) body-frame displacement per step, clipped to bounds.
+    reset options: scene_index (int) or episode (a dict from episode_spec(), replayed exactly).
+    render_obs=False skips the camera (obs rgb is zeros; for calibration / fast rollouts)."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
+
+    def __init__(self, cfg: SimConfig | None = None, mode: str = "collect",
+                 render_mode: str | None = None, render_obs: bool = True):
+        self.cfg = cfg = cfg if cfg is not None else SimConfig()
+        self.mode = mode
+        self.core = SocialNavCore(cfg, mode)
+        self.render_mode = render_mode
+        self.render_obs = render_obs
+        cam, rc = cfg.camera, cfg.robot
+        self.observation_space = spaces.Dict({
+            "rgb": spaces.Box(0, 255, (cam.height, cam.width, 3), np.uint8),
+            "pose": spaces.Box(np.array([-XY_LIMIT_M, -XY_LIMIT_M, -np.pi], np.float32),
+                               np.array([XY_LIMIT_M, XY_LIMIT_M, np.pi], np.float32),
+                               dtype=np.float32),
+            "goal": spaces.Box(-XY_LIMIT_M, XY_LIMIT_M, (2,), np.float32),
+        })
+        self.action_space = spaces.Box(
+            np.array([rc.fwd_min_m, -rc.lat_max_m, -rc.yaw_max_rad], np.float32),
+            np.array([rc.fwd_max_m, rc.lat_max_m, rc.yaw_max_rad], np.float32), dtype=np.float32)
+        self._renderer = None
+        self._depth = np.zeros((cam.height, cam.width), np.float32)
+        self._trail = []
+        self._last_info = None
+
+    @property
+    def scene(self):
+        return self.core.scene
+
+    def episode_spec(self) -> dict:
+        """JSON-serialisable spec of the current episode (pass as options={'episode': spec})."""
+        return self.core.episode_spec()
+
+    def render_depth(self) -> np.ndarray:
+        """Depth image (H,W) float32 metres of the last observation."""
+        return self._depth
+
+    def _obs(self) -> dict:
+        core = self.core
+        pose = core.physics.pose
+        cam = self.cfg.camera
+        if self.render_obs:
+            if self._renderer is None:
+                from socialwm.sim.render import EgoRenderer
+                self._renderer = EgoRenderer(cam)
+            sc = core.scene
+            rgb, depth = self._renderer.render(sc.walls, sc.wall_texture, sc.wall_rgb, pose,
+                                               core.humans, core.crowd.rgb, sc.family)
+            self._depth = np.asarray(depth, np.float32)
+        else:
+            rgb = np.zeros((cam.height, cam.width, 3), np.uint8)
+        pose32 = pose.astype(np.float32)
+        if not -_PI32 <= pose32[2] <= _PI32:
+            pose32[2] = min(max(pose32[2], -_PI32), _PI32)
+        return {"rgb": np.ascontiguousarray(rgb, np.uint8), "pose": pose32,
+                "goal": core.goal.astype(np.float32)}
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        options = options or {}
+        info = self.core.reset(self.np_random, options.get("scene_index"), options.get("episode"))
+        self._trail = [info["robot_pose"][:2].copy()]
+        self._last_info = info
+        return self._obs(), info
+
+    def step(self, action):
+        info, reward, terminated, truncated = self.core.step(action)
+        self._trail.append(info["robot_pose"][:2].copy())
+        self._last_info = info
+        return self._obs(), reward, terminated, truncated, info
+
+    def render(self):
+        if self.render_mode != "rgb_array" or self.core.scene is None:
+            return None
+        from socialwm.sim.render import render_topdown
+        core = self.core
+        return render_topdown(core.scene.walls, core.physics.pose, core.humans, core.goal,
+                              route=core.route, trail=np.asarray(self._trail),
+                              bounds=core.scene.bounds)

@@ -1,0 +1,56 @@
+"""Scenes: one procedural floorplan, identified as "<family>-<split>-<index:04d>"."""
+from __future__ import annotations
+
+import functools
+import zlib
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from socialwm.sim import floorplan
+
+FAMILIES = ("home", "transfer")
+SPLITS = ("train", "val", "test")
+
+
+@dataclass
+class Scene:
+    """walls (S,2,2) float64 m; wall_texture (S,) int; wall_rgb (S,3) uint8;
+    polygons: list of (4,2) CCW boxes the walls are the edges of (ORCA obstacles);
+    bounds (xmin, ymin, xmax, ymax) m; seed the generator seed."""
+    scene_id: str
+    family: str
+    split: str
+    index: int
+    walls: np.ndarray
+    wall_texture: np.ndarray
+    wall_rgb: np.ndarray
+    polygons: list
+    bounds: tuple
+    seed: int
+    grids: dict = field(default_factory=dict, repr=False)   # (radius_m, res_m) -> NavGrid cache
+
+
+def scene_seed(family: str, split: str, index: int) -> int:
+    """Stable seed from (family, split, index): different splits never share a seed stream."""
+    return int(np.random.SeedSequence(
+        [zlib.crc32(family.encode()), zlib.crc32(split.encode()), int(index)]).generate_state(1)[0])
+
+
+@functools.lru_cache(maxsize=512)
+def make_scene(family: str, split: str, index: int) -> Scene:
+    """Deterministic scene; cached, so grids built on it are shared by all episodes."""
+    if family not in FAMILIES:
+        raise ValueError(f"unknown scene family {family!r}; use one of {FAMILIES}")
+    if split not in SPLITS:
+        raise ValueError(f"unknown split {split!r}; use one of {SPLITS}")
+    seed = scene_seed(family, split, index)
+    rng = np.random.default_rng(seed)
+    gen = floorplan.home_floorplan if family == "home" else floorplan.transfer_floorplan
+    boxes, bounds = gen(rng)
+    walls, tex, rgb, polys = floorplan.boxes_to_segments(boxes)
+    t = floorplan.WALL_THICKNESS_M
+    bounds = (bounds[0] - t, bounds[1] - t, bounds[2] + t, bounds[3] + t)
+    walls.setflags(write=False)
+    return Scene(f"{family}-{split}-{index:04d}", family, split, int(index), walls, tex, rgb,
+                 polys, bounds, seed)

@@ -1,0 +1,72 @@
+"""params.yaml is validated on load: typos and out-of-range values stop with the key's name."""
+from pathlib import Path
+
+import pytest
+import yaml
+
+from socialwm.config import ParamsError, load_params
+from socialwm.pipeline import stamp_text, write_stamps
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _write(tmp_path, mutate):
+    raw = yaml.safe_load((ROOT / "params.yaml").read_text())
+    mutate(raw)
+    path = tmp_path / "params.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    return path
+
+
+@pytest.mark.parametrize("profile", ["test", "default", "paper"])
+def test_every_profile_loads(profile):
+    params = load_params(ROOT / "params.yaml", profile)
+    assert set(params) >= {"sim", "collect", "encoder", "encode_cache"}
+
+
+def test_profile_overrides_base_values():
+    test, default = load_params(ROOT / "params.yaml", "test"), load_params(ROOT / "params.yaml", "default")
+    assert test["collect"].train_episodes < default["collect"].train_episodes
+    assert test["sim"].camera.width < default["sim"].camera.width
+    assert test["sim"].robot == default["sim"].robot  # untouched sections inherit the base
+
+
+def test_mistyped_key_is_named_with_a_suggestion(tmp_path):
+    path = _write(tmp_path, lambda r: r["collect"].__setitem__("train_episods", 3))
+    with pytest.raises(ParamsError, match=r"collect\.train_episods.*did you mean 'train_episodes'"):
+        load_params(path, "default")
+
+
+def test_mistyped_nested_key_in_a_profile_is_named(tmp_path):
+    path = _write(tmp_path, lambda r: r["profiles"]["test"]["sim"]["camera"].__setitem__("widht", 3))
+    with pytest.raises(ParamsError, match=r"sim\.camera\.widht"):
+        load_params(path, "test")
+
+
+def test_unknown_section_and_profile(tmp_path):
+    path = _write(tmp_path, lambda r: r.__setitem__("colect", {}))
+    with pytest.raises(ParamsError, match="colect"):
+        load_params(path, "default")
+    with pytest.raises(ParamsError, match="unknown profile 'papr'"):
+        load_params(ROOT / "params.yaml", "papr")
+
+
+@pytest.mark.parametrize("section,key,value,message", [
+    ("collect", "train_episodes", -5, r"collect\.train_episodes' must be >= 1"),
+    ("collect", "jpeg_quality", 101, r"collect\.jpeg_quality' must be <= 100"),
+    ("encoder", "name", "resnet", r"encoder\.name' must be one of"),
+    ("collect", "workers", 1.5, r"collect\.workers' must be an integer"),
+])
+def test_out_of_range_values_are_named(tmp_path, section, key, value, message):
+    path = _write(tmp_path, lambda r: r[section].__setitem__(key, value))
+    with pytest.raises(ParamsError, match=message):
+        load_params(path, "default")
+
+
+def test_stamp_changes_only_for_the_edited_section(tmp_path):
+    stamps = tmp_path / "stamps"
+    assert set(write_stamps(ROOT / "params.yaml", "test", stamps)) >= {"collect", "encode_cache"}
+    assert write_stamps(ROOT / "params.yaml", "test", stamps) == []  # nothing changed: nothing touched
+    edited = _write(tmp_path, lambda r: r["encode_cache"].__setitem__("num_threads", 1))
+    assert write_stamps(edited, "test", stamps) == ["encode_cache"]
+    assert '"num_threads": 1' in stamp_text(edited, "test", "encode_cache")

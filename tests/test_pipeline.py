@@ -1,0 +1,98 @@
+"""The stage chain on the `test` profile, through the Makefile, as a user runs it."""
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def make(*args, cwd=ROOT):
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    return subprocess.run(["make", "--no-print-directory", *args], cwd=cwd, env=env,
+                          capture_output=True, text=True, timeout=900)
+
+
+@pytest.fixture(scope="module")
+def chain(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("chain")
+    args = ["all", "PROFILE=test", f"ARTIFACTS={tmp / 'artifacts'}", f"REPORTS={tmp / 'reports'}"]
+    first = make(*args)
+    assert first.returncode == 0, first.stdout[-3000:] + first.stderr[-3000:]
+    return tmp, args, first
+
+
+def test_chain_writes_the_contracted_artifacts(chain):
+    tmp, _, _ = chain
+    a, r = tmp / "artifacts" / "test", tmp / "reports" / "test"
+    stats = json.loads((a / "collect" / "stats.json").read_text())
+    assert {"episodes", "transitions", "blocked_fraction", "scenes"} <= set(stats)
+    assert stats["episodes"] == 10 and stats["transitions"] > 0
+    assert 0.0 <= stats["blocked_fraction"] <= 1.0
+    manifest = json.loads((a / "encode_cache" / "manifest.json").read_text())
+    assert {"encoder", "weights", "frames", "tokens", "dim", "dtype", "image_size"} <= set(manifest)
+    assert manifest["frames"] == stats["transitions"] + stats["episodes"]  # T+1 frames per episode
+    assert len(manifest["weights"]["sha256"]) == 64
+    run = json.loads((r / "run.json").read_text())
+    assert {"git_commit", "profile", "machine", "stages", "started", "finished"} <= set(run)
+    assert {"collect", "encode_cache"} <= set(run["stages"])
+    report = (r / "collect.md").read_text()
+    assert "blocked fraction" in report and "figures/collect_frames.png" in report
+    assert (r / "figures" / "collect_frames.png").stat().st_size > 0
+
+
+def test_up_to_date_chain_reruns_nothing(chain):
+    _, args, _ = chain
+    again = make(*args)
+    assert again.returncode == 0, again.stderr
+    assert "stages/01_collect.py" not in again.stdout and "stages/02_encode_cache.py" not in again.stdout
+
+
+def test_editing_one_section_reruns_only_its_stage(chain, tmp_path):
+    tmp, args, _ = chain
+    raw = yaml.safe_load((ROOT / "params.yaml").read_text())
+    raw["profiles"]["test"]["encoder"]["tokens"] = 4
+    params = tmp_path / "params.yaml"
+    params.write_text(yaml.safe_dump(raw))
+    edited = make(*args, f"PARAMS={params}")
+    assert edited.returncode == 0, edited.stdout[-2000:] + edited.stderr[-2000:]
+    assert "stages/01_collect.py" not in edited.stdout
+    assert "stages/02_encode_cache.py" in edited.stdout
+    manifest = json.loads((tmp / "artifacts" / "test" / "encode_cache" / "manifest.json").read_text())
+    assert manifest["tokens"] == 4
+
+
+def test_a_missing_input_is_one_line_naming_the_file(tmp_path):
+    proc = subprocess.run([sys.executable, str(ROOT / "stages" / "02_encode_cache.py"), "--profile", "test",
+                           "--artifacts", str(tmp_path / "a"), "--reports", str(tmp_path / "r")],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2
+    lines = [l for l in proc.stderr.splitlines() if l.startswith("error:")]
+    assert len(lines) == 1 and "shards.json" in lines[0], proc.stderr
+
+
+def test_collection_resumes_after_an_interruption(tmp_path):
+    from socialwm.collect import collect
+    from socialwm.config import load_params
+
+    params = load_params(ROOT / "params.yaml", "test")
+    sim_cfg, cfg = params["sim"], params["collect"]
+    first = collect(sim_cfg, cfg, tmp_path, progress=False)
+    shards = sorted((tmp_path / "shards").glob("shard_*.npz"))
+    assert len(shards) == len(first) >= 2
+    keep = shards[0].stat().st_mtime_ns
+    with np.load(shards[1]) as z:
+        before = {k: z[k].copy() for k in ("robot", "nominal", "blocked", "frames_jpeg")}
+    shards[1].unlink()                                     # the shard being written when killed
+    (tmp_path / "shards" / ".shard_00001.npz.tmp-x.npz").write_bytes(b"half")  # a torn temp file
+    second = collect(sim_cfg, cfg, tmp_path, progress=False)
+    assert shards[0].stat().st_mtime_ns == keep           # finished shards are kept, not redone
+    with np.load(shards[1]) as z:                          # the lost one is redone identically
+        for k, v in before.items():
+            np.testing.assert_array_equal(z[k], v)
+    assert [e["transitions"] for e in second] == [e["transitions"] for e in first]
