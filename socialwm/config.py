@@ -18,10 +18,12 @@ from typing import Any
 
 import yaml
 
+from socialwm.errors import PipelineError
+
 PROFILES = ("test", "default", "paper")
 
 
-class ParamsError(ValueError):
+class ParamsError(PipelineError, ValueError):
     """A one-line, user-facing problem with params.yaml."""
 
 

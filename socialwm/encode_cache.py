@@ -24,6 +24,9 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from socialwm import io
+from socialwm.errors import ArtifactError
+
 from .encoders import (DinoV2ViTS14Encoder, EncodeCacheConfig, EncoderConfig, FrozenEncoder,
                        MissingCheckpointError, make_encoder, resolve_device)
 
@@ -34,30 +37,18 @@ VARIANTS = ("patch", "global")  # both are written: tokens/ holds 'patch', globa
 MANIFEST = "manifest.json"
 
 
-class EncodeCacheError(RuntimeError):
+class EncodeCacheError(ArtifactError):
     """A missing, stale or corrupt encode-cache or collect artifact (the message names the file)."""
 
 
 # --------------------------------------------------------------------------------------------
 # small I/O helpers
 # --------------------------------------------------------------------------------------------
-def _write_json_atomic(path: Path, obj) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w") as fh:
-        json.dump(obj, fh, indent=1)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
-
-
 def _read_json(path: Path, what: str):
     try:
-        with open(path) as fh:
-            return json.load(fh)
-    except FileNotFoundError:
-        raise EncodeCacheError(f"{what} '{path}' is missing") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as err:
-        raise EncodeCacheError(f"{what} '{path}' is corrupt ({err})") from None
+        return io.read_json(path, what)
+    except ArtifactError as err:
+        raise EncodeCacheError(str(err)) from None
 
 
 def read_collect_index(collect_dir) -> list[dict]:
@@ -182,7 +173,7 @@ def _encode_shard(encoder: FrozenEncoder, collect_dir: Path, shard: dict, out_di
     os.replace(glob_tmp, glob_path)
     meta = {"source": shard["file"], "source_sha256": shard["sha256"], "frames": n, "key": key,
             "ep_frame_start": ep_frame_start.tolist()}
-    _write_json_atomic(meta_path, meta)  # written last: its presence means the shard is complete
+    io.write_json(meta_path, meta)  # written last: its presence means the shard is complete
     return meta
 
 
@@ -250,7 +241,7 @@ def build_cache(collect_dir, out_dir, enc_cfg: EncoderConfig, cache_cfg: EncodeC
         "device": str(encoder.device), "precision": _precision(encoder.device, cache_cfg),
         "encoder_config": asdict(enc_cfg), "format": CACHE_FORMAT,
     }
-    _write_json_atomic(out_dir / MANIFEST, manifest)
+    io.write_json(out_dir / MANIFEST, manifest)
     log.info("encode_cache: %d frames in cache (%d encoded, %d/%d shards skipped), %s img/s, %.1f MB on disk",
              start, n_todo, len(shards) - len(todo), len(shards),
              f"{images_per_s:.1f}" if images_per_s else "n/a", cache_bytes / 1e6)

@@ -15,6 +15,8 @@ from typing import Any, Iterator
 
 import numpy as np
 
+from socialwm.errors import ArtifactError
+
 
 @contextlib.contextmanager
 def atomic_path(path: str | Path, suffix: str | None = None) -> Iterator[Path]:
@@ -57,11 +59,11 @@ def read_json(path: str | Path, what: str = "file") -> Any:
     """Read JSON with a one-line error that names the file and what to do."""
     path = Path(path)
     if not path.exists():
-        raise FileNotFoundError(f"{path}: missing {what}; run the stage that writes it (see `make help`)")
+        raise ArtifactError(f"{path}: missing {what}; run the stage that writes it (see `make help`)")
     try:
         return json.loads(path.read_text())
     except json.JSONDecodeError as err:
-        raise ValueError(f"{path}: corrupt {what} ({err.msg}); delete it and rerun its stage") from None
+        raise ArtifactError(f"{path}: corrupt {what} ({err.msg}); delete it and rerun its stage") from None
 
 
 def sha256_file(path: str | Path, chunk: int = 1 << 20) -> str:

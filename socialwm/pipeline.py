@@ -29,6 +29,7 @@ from typing import Any, Iterator
 
 from socialwm import io
 from socialwm.config import ParamsError, load_params, resolve_raw
+from socialwm.errors import PipelineError
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -170,7 +171,7 @@ def stage(name: str, argv: list[str] | None = None, add_args=None) -> Iterator[S
     t0 = time.perf_counter()
     try:
         yield run
-    except (ParamsError, FileNotFoundError, ValueError) as err:
+    except (PipelineError, FileNotFoundError) as err:
         if os.environ.get("SOCIALWM_DEBUG"):
             raise
         log.error("%s", err)

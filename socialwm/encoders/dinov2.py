@@ -16,6 +16,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from socialwm.errors import PipelineError
+
 from .base import FrozenEncoder, file_sha256
 
 EMBED_DIM = 384
@@ -30,7 +32,7 @@ DINOV2_SOURCE = ("the official DINOv2 release (facebookresearch/dinov2), ViT-S/1
                  "dinov2_vits14_pretrain.pth)")
 
 
-class MissingCheckpointError(FileNotFoundError):
+class MissingCheckpointError(PipelineError, FileNotFoundError):
     """The DINOv2 checkpoint file is not where the config says it is."""
 
 

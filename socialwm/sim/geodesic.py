@@ -103,6 +103,11 @@ class NavGrid:
         r = min(max(int((xy[1] - self.origin[1]) / self.res_m), 0), H - 1)
         return r * W + c
 
+    def __getstate__(self):                 # memoryviews do not pickle: rebuilt lazily
+        state = dict(self.__dict__)
+        state["_py"] = {}
+        return state
+
     def _list(self, name: str):
         """Memoryview of a per-cell / per-node array: scalar indexing gives Python numbers
         (fast lookups in the step loop, no copy). node_xy stays 2-D: view[n, 0]."""

@@ -6,7 +6,8 @@ Kinds of spawn, so that the robot's route is contested:
   crossing  placed beside the route, walking through a point of it, timed to arrive there
             about when the robot does, then on to an anchor beyond
   wander    anchor to anchor anywhere
-After its last waypoint a human picks a random anchor; a human that has not moved 0.3 m for
+After its last waypoint (an anchor: every route ends at one) a human picks a random anchor and
+follows the anchor-to-anchor route (cached per scene); a human that has not moved 0.3 m for
 `stuck_steps` replans, and after three times that picks a new goal. Every ORCA move is checked:
 a move that crosses a wall or ends within radius - 0.02 m of one is undone.
 """
