@@ -28,10 +28,11 @@ SIM_SRC   := $(wildcard socialwm/sim/*.py) socialwm/baselines/route_follower.py
 
 COLLECT   := $(A)/collect/stats.json
 ENCODE    := $(A)/encode_cache/manifest.json
+TRAIN_WM  := $(A)/train_wm/diagnostic.json
 
 GOALS     := final_position position_subgoal final_image image_subgoal
 
-.PHONY: all test test-unit test-chain bench clean distclean venv help stamps collect encode_cache \
+.PHONY: all test test-unit test-chain bench clean distclean venv help stamps collect encode_cache train_wm \
         eval FORCE
 .DEFAULT_GOAL := help
 
@@ -39,11 +40,11 @@ help:
 	@echo "make all [PROFILE=test|default|paper]   run every stage that is out of date"
 	@echo "make test                                unit tests and the test-profile chain (2 cores, minutes)"
 	@echo "make bench                               benchmarks -> reports/\$$PROFILE/bench.md"
-	@echo "make collect | encode_cache              one stage and its inputs"
+	@echo "make collect | encode_cache | train_wm   one stage and its inputs"
 	@echo "make eval GOAL=<$(GOALS)>"
 	@echo "make clean                               remove artifacts/\$$PROFILE"
 
-all: collect encode_cache
+all: collect encode_cache train_wm
 
 # ---- environment -------------------------------------------------------------------------
 $(VENV_OK): requirements.txt
@@ -68,6 +69,11 @@ $(ENCODE): stages/02_encode_cache.py socialwm/encode_cache.py $(wildcard socialw
            $(CORE) $(ST)/encode_cache.params.json $(COLLECT) | $(VENV_OK)
 	$(PY) stages/02_encode_cache.py $(STAGE_ARGS)
 encode_cache: $(ENCODE)
+
+$(TRAIN_WM): stages/03_train_wm.py $(wildcard socialwm/wm/*.py) socialwm/report/wm.py socialwm/encode_cache.py \
+             $(CORE) $(ST)/train_wm.params.json $(ENCODE) | $(VENV_OK)
+	$(PY) stages/03_train_wm.py $(STAGE_ARGS)
+train_wm: $(TRAIN_WM)
 
 eval:
 	@case " $(GOALS) " in *" $(GOAL) "*) ;; *) echo "error: GOAL must be one of: $(GOALS) (got '$(GOAL)')"; exit 2;; esac

@@ -72,6 +72,49 @@ encode_cache:              # stage 02
   batch_size: 64
   num_threads: 0
 
+world_model:               # the latent world model (paper section 3.3-3.4); base = the paper's
+  tokens: 16               # M latent tokens per frame (cached tokens are pooled to M)
+  dim: 384                 # D
+  layers: 6
+  heads: 6
+  mlp_ratio: 4.0
+  dropout: 0.0
+  history_len: 8           # T
+  horizon_len: 8           # H (open-loop training horizon and planning horizon)
+  conditioning: adaln_zero # adaln_zero (LeWM) | concat (DINO-WM)
+  action_emb_dim: 64
+  id_hidden: 256
+  id_token_dim: 32
+
+train_wm:                  # stage 03
+  variants: [latent_wm, social_wm]
+  pretrain_epochs: 6       # trunk only (L_tf + L_ol + L_sig)
+  joint_epochs: 4          # then each variant with its fresh ID head at lr x id_lr_mult
+  windows_per_epoch: 0     # 0 = every training window once
+  batch_size: 64
+  lr: 0.0003
+  id_lr_mult: 10.0
+  weight_decay: 0.05
+  warmup_frac: 0.05
+  min_lr_frac: 0.05
+  grad_clip: 1.0
+  lambda_tf: 1.0
+  lambda_ol: 1.0
+  lambda_sig: 0.1
+  lambda_id: 0.1
+  lambda_id_imagined: 0.0
+  sigreg_projections: 256
+  sigreg_knots: 17
+  sigreg_t_max: 3.0
+  val_windows: 2000
+  diag_max_episodes: 0
+  diag_conflict_radius_m: 1.5
+  seed: 0
+  num_threads: 0
+  device: auto
+  max_train_minutes: 0.0   # per phase; 0 = no cap
+  progress: true
+
 profiles:
   test:
     sim:
@@ -90,7 +133,11 @@ profiles:
       image_size: 64
     encode_cache:
       batch_size: 16
-  default: {}
+    world_model: {tokens: 4, dim: 32, layers: 1, heads: 2, history_len: 3, horizon_len: 3, action_emb_dim: 16, id_hidden: 64, id_token_dim: 8}
+    train_wm: {pretrain_epochs: 2, joint_epochs: 2, batch_size: 16, lr: 0.001, sigreg_projections: 32, val_windows: 200, progress: false}
+  default:   # scaled down for 2 CPU cores and a 25-minute training budget
+    world_model: {tokens: 16, dim: 64, layers: 3, heads: 4, history_len: 4, horizon_len: 4}
+    train_wm: {pretrain_epochs: 5, joint_epochs: 6, windows_per_epoch: 8000, lr: 0.001, lambda_id: 0.5, sigreg_projections: 64, val_windows: 1000, max_train_minutes: 7.0}
   paper:
     sim:
       camera: {width: 224, height: 224}
@@ -105,3 +152,4 @@ profiles:
     encoder:
       name: dinov2_vits14
       image_size: 224
+    train_wm: {pretrain_epochs: 20, joint_epochs: 10, batch_size: 128, sigreg_projections: 1024}

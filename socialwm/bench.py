@@ -122,6 +122,14 @@ def main(argv=None):
                   md_table(["input", "images/s at batch 64", "latency at batch 1 [ms]"],
                            [[f"{r['size']}x{r['size']}", round(r.get("images_per_s", float("nan")), 1),
                              round(r.get("latency_ms", float("nan")), 2)] for r in enc_rows]), ""]
+        stats_path = Path(args.artifacts) / args.profile / "collect" / "stats.json"
+        own = [r for r in enc_rows if r["size"] == params["encoder"].image_size]
+        if stats_path.exists() and own:
+            stats = io.read_json(stats_path, "collect stats")
+            frames = stats["transitions"] + stats["episodes"]
+            minutes = frames / own[0]["images_per_s"] / 60
+            lines += [f"Encoding this profile's {frames} collected frames at {own[0]['size']}x{own[0]['size']} "
+                      f"takes about **{minutes:.1f} min** at that rate (goal for the default profile: at most 10).", ""]
     out = Path(args.reports) / args.profile / "bench.md"
     io.write_text(out, "\n".join(lines))
     io.write_json(out.with_suffix(".json"), dict(sim=sim_rows, collect_224=coll_224, projected_paper_collect_h=projected_h,

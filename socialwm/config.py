@@ -32,12 +32,15 @@ def _section_types() -> dict[str, type]:
     from socialwm.collect import CollectConfig
     from socialwm.encoders.config import EncodeCacheConfig, EncoderConfig
     from socialwm.sim.config import SimConfig
+    from socialwm.wm.config import TrainWMConfig, WorldModelConfig
 
     return {
         "sim": SimConfig,
         "collect": CollectConfig,
         "encoder": EncoderConfig,
         "encode_cache": EncodeCacheConfig,
+        "world_model": WorldModelConfig,
+        "train_wm": TrainWMConfig,
     }
 
 

@@ -38,6 +38,7 @@ ROOT = Path(__file__).resolve().parent.parent
 STAGE_SECTIONS: dict[str, tuple[str, ...]] = {
     "collect": ("sim", "collect"),
     "encode_cache": ("encoder", "encode_cache"),
+    "train_wm": ("world_model", "train_wm"),
 }
 
 

@@ -40,7 +40,12 @@ def test_chain_writes_the_contracted_artifacts(chain):
     assert len(manifest["weights"]["sha256"]) == 64
     run = json.loads((r / "run.json").read_text())
     assert {"git_commit", "profile", "machine", "stages", "started", "finished"} <= set(run)
-    assert {"collect", "encode_cache"} <= set(run["stages"])
+    assert {"collect", "encode_cache", "train_wm"} <= set(run["stages"])
+    diag = json.loads((a / "train_wm" / "diagnostic.json").read_text())
+    assert {"auroc", "resid_blocked_mean", "resid_free_mean", "id_mae_free", "n_transitions", "n_episodes"} <= set(diag)
+    assert set(diag["auroc"]) == {"all", "easy", "hard"}
+    assert (a / "train_wm" / "social_wm" / "model.pt").exists() and (a / "train_wm" / "latent_wm" / "model.pt").exists()
+    assert "figures/wm_roc.png" in (r / "wm.md").read_text()
     report = (r / "collect.md").read_text()
     assert "blocked fraction" in report and "figures/collect_frames.png" in report
     assert (r / "figures" / "collect_frames.png").stat().st_size > 0
@@ -50,19 +55,20 @@ def test_up_to_date_chain_reruns_nothing(chain):
     _, args, _ = chain
     again = make(*args)
     assert again.returncode == 0, again.stderr
-    assert "stages/01_collect.py" not in again.stdout and "stages/02_encode_cache.py" not in again.stdout
+    assert "stages/0" not in again.stdout, again.stdout
 
 
-def test_editing_one_section_reruns_only_its_stage(chain, tmp_path):
+def test_editing_one_section_reruns_its_stage_and_downstream_only(chain, tmp_path):
     tmp, args, _ = chain
     raw = yaml.safe_load((ROOT / "params.yaml").read_text())
-    raw["profiles"]["test"]["encoder"]["tokens"] = 4
+    raw["profiles"]["test"]["encoder"]["tokens"] = 4  # the test world model pools to M=4 too
     params = tmp_path / "params.yaml"
     params.write_text(yaml.safe_dump(raw))
     edited = make(*args, f"PARAMS={params}")
     assert edited.returncode == 0, edited.stdout[-2000:] + edited.stderr[-2000:]
     assert "stages/01_collect.py" not in edited.stdout
     assert "stages/02_encode_cache.py" in edited.stdout
+    assert "stages/03_train_wm.py" in edited.stdout  # its input changed
     manifest = json.loads((tmp / "artifacts" / "test" / "encode_cache" / "manifest.json").read_text())
     assert manifest["tokens"] == 4
 

@@ -13,7 +13,6 @@ from socialwm.baselines.route_follower import RouteFollower
 from socialwm.sim import geodesic as G
 from socialwm.sim.config import CameraConfig, EpisodeConfig, HumanConfig, SimConfig
 from socialwm.sim.env import SocialNavCore, SocialNavEnv, gate_fraction
-from socialwm.sim.robot import body_frame
 from socialwm.sim.scene import make_scene
 
 SMALL_CAM = CameraConfig(width=32, height=32)

@@ -107,7 +107,7 @@ def write_report(report_dir, profile: str, histories: dict, diagnostics: dict, a
     p = d["prediction_mse"]
     variants = md_table(
         ["variant", "AUROC all", "AUROC easy", "AUROC hard", "ID MAE free", "imagined AUROC (all H steps)",
-         "imagined AUROC (step 1)", "1-step MSE / copy-last", f"H-step MSE / copy-last"],
+         "imagined AUROC (step 1)", "1-step MSE / copy-last", "H-step MSE / copy-last"],
         [[v, _f(x["auroc"]["all"]), _f(x["auroc"]["easy"]), _f(x["auroc"]["hard"]), _f(x["id_mae_free"]),
           _f(x["imagined"]["auroc_all_steps"]), _f(x["imagined"]["auroc_first_step"]),
           f"{x['prediction_mse']['one_step']:.4f} / {x['prediction_mse']['copy_last_one_step']:.4f}",
