@@ -3,8 +3,9 @@
 Observed transitions: every (z_t, z_{t+1}) of the held-out episodes; the residual is
 ||a_t - I(z_t, z_{t+1} - z_t)||_xy in normalised action units (`WorldModel.residual`), scored
 against the gate's blocked / free label by AUROC, on all transitions and on an Easy and a Hard
-subset of episodes (fewest and most pedestrian conflicts: episodes ranked by the fraction of
-their frames with a pedestrian within `diag_conflict_radius_m` of the robot, bottom and top third).
+subset of episodes (fewest and most pedestrian conflicts: the episodes that meet a pedestrian,
+ranked by the fraction of their frames with one within `diag_conflict_radius_m` of the robot,
+bottom and top third).
 Imagined transitions: from every T-frame context (episode-aligned, stride H), the world model
 rolls the nominal actions out H steps; the residual of each imagined step, (z_hat_k, z_hat_{k+1}),
 is scored against the label of the real transition it stands for. This is what the planner sees.
@@ -129,11 +130,14 @@ def run_diagnostic(model: WorldModel, shards: list[Shard], conflict_radius_m: fl
     icat = {k: np.concatenate(v) if v else np.zeros(0) for k, v in img.items()}
     resid, blocked, ep = cat["resid"], cat["blocked"].astype(bool), cat["episode"].astype(int)
 
-    # Easy / Hard: bottom / top third of episodes by pedestrian-conflict rate (stable ranks)
+    # Easy / Hard: among the episodes that meet a pedestrian at all (an episode that never does
+    # cannot be blocked), the bottom / top third by pedestrian-conflict rate (stable ranks)
     conflict = np.asarray(conflict)
-    rank = np.argsort(np.argsort(conflict, kind="mergesort"), kind="mergesort")
-    third = len(conflict) / 3.0
-    easy_ep, hard_ep = rank < third, rank >= len(conflict) - third
+    met = conflict > 0
+    rank = np.full(len(conflict), -1)
+    rank[met] = np.argsort(np.argsort(conflict[met], kind="mergesort"), kind="mergesort")
+    third = met.sum() / 3.0
+    easy_ep, hard_ep = met & (rank < third), met & (rank >= met.sum() - third)
     easy, hard = easy_ep[ep], hard_ep[ep]
     free = ~blocked
     abs_err, abs_phys = cat["abs_err"].reshape(-1, 3), cat["abs_err_phys"].reshape(-1, 3)
@@ -153,7 +157,8 @@ def run_diagnostic(model: WorldModel, shards: list[Shard], conflict_radius_m: fl
         "subset_resid_mean": {name: {"blocked": mean_or_none(resid[m & blocked]), "free": mean_or_none(resid[m & free])}
                               for name, m in (("easy", easy), ("hard", hard))},
         "subsets": (f"episodes ranked by the fraction of frames with a pedestrian within {conflict_radius_m} m of "
-                    f"the robot; easy = bottom third, hard = top third ({int(easy_ep.sum())} / {int(hard_ep.sum())} episodes)"),
+                    f"the robot, among the {int(met.sum())} episodes that meet one; easy = bottom third, hard = top third "
+                    f"({int(easy_ep.sum())} / {int(hard_ep.sum())} episodes)"),
         "units": "residual and MAE in normalised action units (each axis's bound range mapped to [-1, 1]); "
                  "id_mae_free is the mean absolute error over fwd, lat, yaw",
         "id_mae_free_per_axis_physical": {"fwd_m": mean_or_none(abs_phys[free, 0]), "lat_m": mean_or_none(abs_phys[free, 1]),
