@@ -336,16 +336,25 @@ def read_shard_meta(collect_dir: str | Path) -> list[dict[str, Any]]:
     return io.read_json(Path(collect_dir) / "shards.json", "collect shard index")["shards"]
 
 
-def load_episode(shard_path: str | Path, e: int) -> dict[str, np.ndarray]:
-    """Episode e of a shard, frames decoded to RGB uint8 (T+1,H,W,3)."""
+def decode_jpeg_rgb(jpeg: np.ndarray, frame_offsets: np.ndarray, i: int, where: str = "") -> np.ndarray:
+    """Frame i of a shard's concatenated JPEG bytes -> (H, W, 3) uint8 RGB."""
     import cv2
 
+    from socialwm.errors import ArtifactError
+
+    buf = jpeg[frame_offsets[i]:frame_offsets[i + 1]]
+    bgr = cv2.imdecode(buf, cv2.IMREAD_COLOR) if buf.size else None
+    if bgr is None:
+        raise ArtifactError(f"{where}: frame {i} is not a decodable JPEG; rerun stage 01 (collect)")
+    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+
+
+def load_episode(shard_path: str | Path, e: int) -> dict[str, np.ndarray]:
+    """Episode e of a shard, frames decoded to RGB uint8 (T+1,H,W,3)."""
     with np.load(shard_path) as z:
         s, t = z["ep_frame_start"][e], z["ep_frame_start"][e + 1]
-        offs = z["frame_offsets"][s:t + 1]
-        buf = z["frames_jpeg"][offs[0]:offs[-1]]
-        frames = np.stack([cv2.imdecode(buf[a - offs[0]:b - offs[0]], cv2.IMREAD_COLOR)[:, :, ::-1]
-                           for a, b in zip(offs[:-1], offs[1:])])
+        jpeg, offsets = z["frames_jpeg"], z["frame_offsets"]
+        frames = np.stack([decode_jpeg_rgb(jpeg, offsets, i, str(shard_path)) for i in range(s, t)])
         n = int(z["n_humans"][e])
         return dict(frames=frames, robot=z["robot"][s:t], humans=z["humans"][s:t, :n],
                     nominal=z["nominal"][s:t - 1], realized=z["realized"][s:t - 1],

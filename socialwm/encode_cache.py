@@ -19,12 +19,12 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, replace
 from pathlib import Path
 
-import cv2
 import numpy as np
 import torch
 from tqdm import tqdm
 
 from socialwm import io
+from socialwm.collect import decode_jpeg_rgb  # noqa: F401  (the shard format is collect's)
 from socialwm.errors import ArtifactError
 
 from .encoders import (DinoV2ViTS14Encoder, EncodeCacheConfig, EncoderConfig, FrozenEncoder,
@@ -69,15 +69,6 @@ def encoder_key(encoder: FrozenEncoder) -> dict:
     return {"format": CACHE_FORMAT, "encoder": encoder.name, "weights_sha256": encoder.weights_sha256,
             "tokens": encoder.tokens, "dim": encoder.dim, "image_size": encoder.image_size,
             "dtype": "float16"}
-
-
-def decode_jpeg_rgb(jpeg: np.ndarray, frame_offsets: np.ndarray, i: int, where: str = "") -> np.ndarray:
-    """Frame i of a shard's concatenated JPEG bytes -> (H, W, 3) uint8 RGB."""
-    buf = jpeg[frame_offsets[i]:frame_offsets[i + 1]]
-    bgr = cv2.imdecode(buf, cv2.IMREAD_COLOR) if buf.size else None
-    if bgr is None:
-        raise EncodeCacheError(f"{where}: frame {i} is not a decodable JPEG; rerun stage 01 (collect)")
-    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
 
 
 def _autocast(device: torch.device, cache_cfg: EncodeCacheConfig):
