@@ -44,6 +44,17 @@ def _section_types() -> dict[str, type]:
     }
 
 
+def bound_problem(meta, value) -> str | None:
+    """What is wrong with `value` under a field's metadata bounds (min/max/choices), or None."""
+    if "choices" in meta and value not in meta["choices"]:
+        return f"must be one of {list(meta['choices'])}"
+    if "min" in meta and value is not None and value < meta["min"]:
+        return f"must be >= {meta['min']}"
+    if "max" in meta and value is not None and value > meta["max"]:
+        return f"must be <= {meta['max']}"
+    return None
+
+
 def _deep_merge(base: dict, override: dict, where: str) -> dict:
     out = dict(base)
     for key, value in override.items():
@@ -119,13 +130,9 @@ def build(cls: type, data: dict | None, where: str):
             continue
         key = f"{where}.{name}"
         value = _coerce(data[name], hints[name], key)
-        meta = f.metadata
-        if "choices" in meta and value not in meta["choices"]:
-            raise ParamsError(f"params.yaml: '{key}' must be one of {list(meta['choices'])}, got {value!r}")
-        if "min" in meta and value is not None and value < meta["min"]:
-            raise ParamsError(f"params.yaml: '{key}' must be >= {meta['min']}, got {value!r}")
-        if "max" in meta and value is not None and value > meta["max"]:
-            raise ParamsError(f"params.yaml: '{key}' must be <= {meta['max']}, got {value!r}")
+        problem = bound_problem(f.metadata, value)
+        if problem:
+            raise ParamsError(f"params.yaml: '{key}' {problem}, got {value!r}")
         kwargs[name] = value
     try:
         return cls(**kwargs)

@@ -15,16 +15,13 @@ DINOV2_PATCH_SIZE = 14
 
 def check_bounds(cfg) -> None:
     """Raise ValueError naming the first field of a dataclass outside its metadata bounds."""
-    cls_name = type(cfg).__name__
+    from socialwm.config import bound_problem
+
     for f in fields(cfg):
         value = getattr(cfg, f.name)
-        meta = f.metadata
-        if "choices" in meta and value not in meta["choices"]:
-            raise ValueError(f"{cls_name}.{f.name}={value!r}: must be one of {list(meta['choices'])}")
-        if "min" in meta and value < meta["min"]:
-            raise ValueError(f"{cls_name}.{f.name}={value!r}: must be >= {meta['min']}")
-        if "max" in meta and value > meta["max"]:
-            raise ValueError(f"{cls_name}.{f.name}={value!r}: must be <= {meta['max']}")
+        problem = bound_problem(f.metadata, value)
+        if problem:
+            raise ValueError(f"{type(cfg).__name__}.{f.name}={value!r}: {problem}")
 
 
 @dataclass(frozen=True)
