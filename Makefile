@@ -25,26 +25,36 @@ STAGE_ARGS = --profile $(PROFILE) --params $(PARAMS) --artifacts $(ARTIFACTS) --
 VENV_OK   := $(VENV)/.installed-$(shell cksum requirements.txt | cut -d' ' -f1)
 CORE      := socialwm/__init__.py socialwm/config.py socialwm/pipeline.py socialwm/io.py
 SIM_SRC   := $(wildcard socialwm/sim/*.py) socialwm/baselines/route_follower.py
+REPORT_CORE := socialwm/report/figures.py socialwm/report/paper.py socialwm/report/paper_numbers.yaml
 
 COLLECT   := $(A)/collect/stats.json
 ENCODE    := $(A)/encode_cache/manifest.json
 TRAIN_WM  := $(A)/train_wm/diagnostic.json
+TRAIN_CVAE := $(A)/train_cvae/summary.json
+EVAL_POS  := $(A)/eval_position/summary.json
+EVAL_IMG  := $(A)/eval_image_subgoal/summary.json
+EVAL_SRC  := $(wildcard socialwm/eval/*.py) $(wildcard socialwm/planner/*.py) socialwm/baselines/astar.py \
+             socialwm/baselines/orca.py socialwm/baselines/route_follower.py socialwm/metrics.py \
+             socialwm/report/eval.py $(REPORT_CORE) \
+             $(wildcard socialwm/cvae/*.py) $(wildcard socialwm/encoders/*.py) socialwm/wm/model.py socialwm/kinematics.py
 
 GOALS     := final_position position_subgoal final_image image_subgoal
 
 .PHONY: all test test-unit test-chain bench clean distclean venv help stamps collect encode_cache train_wm \
-        eval FORCE
+        train_cvae eval_position eval_image_subgoal eval FORCE
 .DEFAULT_GOAL := help
 
 help:
 	@echo "make all [PROFILE=test|default|paper]   run every stage that is out of date"
 	@echo "make test                                unit tests and the test-profile chain (2 cores, minutes)"
 	@echo "make bench                               benchmarks -> reports/\$$PROFILE/bench.md"
-	@echo "make collect | encode_cache | train_wm   one stage and its inputs"
+	@echo "make collect | encode_cache | train_wm | train_cvae | eval_position | eval_image_subgoal"
+	@echo "                                         one stage and its inputs"
 	@echo "make eval GOAL=<$(GOALS)>"
+	@echo "                                         (re)evaluate one goal setting"
 	@echo "make clean                               remove artifacts/\$$PROFILE"
 
-all: collect encode_cache train_wm
+all: collect encode_cache train_wm train_cvae eval_position eval_image_subgoal
 
 # ---- environment -------------------------------------------------------------------------
 $(VENV_OK): requirements.txt
@@ -61,7 +71,7 @@ $(ST)/%.params.json: FORCE | $(VENV_OK)
 
 # ---- stages -------------------------------------------------------------------------------
 $(COLLECT): stages/01_collect.py socialwm/collect.py socialwm/calibration.py socialwm/metrics.py socialwm/report/collect.py \
-            $(SIM_SRC) $(CORE) $(ST)/collect.params.json | $(VENV_OK)
+            $(SIM_SRC) $(REPORT_CORE) $(CORE) $(ST)/collect.params.json | $(VENV_OK)
 	$(PY) stages/01_collect.py $(STAGE_ARGS)
 collect: $(COLLECT)
 
@@ -71,13 +81,38 @@ $(ENCODE): stages/02_encode_cache.py socialwm/encode_cache.py $(wildcard socialw
 encode_cache: $(ENCODE)
 
 $(TRAIN_WM): stages/03_train_wm.py $(wildcard socialwm/wm/*.py) socialwm/report/wm.py socialwm/encode_cache.py \
-             $(CORE) $(ST)/train_wm.params.json $(ENCODE) | $(VENV_OK)
+             $(REPORT_CORE) $(CORE) $(ST)/train_wm.params.json $(ENCODE) | $(VENV_OK)
 	$(PY) stages/03_train_wm.py $(STAGE_ARGS)
 train_wm: $(TRAIN_WM)
 
-eval:
-	@case " $(GOALS) " in *" $(GOAL) "*) ;; *) echo "error: GOAL must be one of: $(GOALS) (got '$(GOAL)')"; exit 2;; esac
-	@echo "error: the evaluation stages (05_eval_position, 06_eval_image_subgoal) are not in this checkout yet"; exit 2
+$(TRAIN_CVAE): stages/04_train_cvae.py $(wildcard socialwm/cvae/*.py) socialwm/report/cvae.py socialwm/wm/model.py socialwm/kinematics.py \
+               socialwm/wm/data.py $(REPORT_CORE) $(CORE) $(ST)/train_cvae.params.json $(TRAIN_WM) | $(VENV_OK)
+	$(PY) stages/04_train_cvae.py $(STAGE_ARGS)
+train_cvae: $(TRAIN_CVAE)
+
+$(EVAL_POS): stages/05_eval_position.py $(EVAL_SRC) $(SIM_SRC) $(CORE) $(ST)/eval_position.params.json \
+             $(TRAIN_CVAE) | $(VENV_OK)
+	$(PY) stages/05_eval_position.py $(STAGE_ARGS)
+eval_position: $(EVAL_POS)
+
+$(EVAL_IMG): stages/06_eval_image_subgoal.py $(EVAL_SRC) $(SIM_SRC) $(CORE) $(ST)/eval_image_subgoal.params.json \
+             $(TRAIN_CVAE) | $(VENV_OK)
+	$(PY) stages/06_eval_image_subgoal.py $(STAGE_ARGS)
+eval_image_subgoal: $(EVAL_IMG)
+
+# make eval GOAL=<goal>: (re)run the stage of one goal setting for that goal only; episodes whose logs
+# are current are kept, so this replays only what changed.
+EVAL_STAGE_final_position   := 05_eval_position
+EVAL_STAGE_position_subgoal := 05_eval_position
+EVAL_STAGE_final_image      := 06_eval_image_subgoal
+EVAL_STAGE_image_subgoal    := 06_eval_image_subgoal
+ifneq ($(filter eval,$(MAKECMDGOALS)),)
+ifeq ($(filter $(GOAL),$(GOALS)),)
+$(error GOAL must be one of: $(GOALS) (got '$(GOAL)'); e.g. make eval GOAL=image_subgoal)
+endif
+endif
+eval: $(TRAIN_CVAE)
+	$(PY) stages/$(EVAL_STAGE_$(GOAL)).py $(STAGE_ARGS) --goal $(GOAL)
 
 # ---- tests and benchmarks -----------------------------------------------------------------
 test: $(VENV_OK)

@@ -115,6 +115,57 @@ train_wm:                  # stage 03
   max_train_minutes: 0.0   # per phase; 0 = no cap
   progress: true
 
+cvae:                      # the CVAE trajectory proposer (paper section 3.5, eq. cvae); chunk length H and
+                           # history T-1 come from world_model.horizon_len / history_len
+  latent_dim: 16           # stochastic latent u, prior N(0, I)
+  hidden: 512              # width of the condition / encoder / decoder MLPs
+  layers: 3                # hidden layers per MLP
+  dropout: 0.0
+
+train_cvae:                # stage 04: trained on the frozen social_wm latents
+  epochs: 20
+  windows_per_epoch: 0     # 0 = every training context once
+  batch_size: 256
+  lr: 0.001
+  weight_decay: 0.01
+  warmup_frac: 0.05
+  min_lr_frac: 0.05
+  grad_clip: 1.0
+  beta: 0.2                # KL weight; the L1 term is summed over the chunk's H x 3 normalised elements, so
+                           # beta ~ the mean L1 residual per element makes the loss a Laplace-likelihood ELBO
+  beta_warmup_frac: 0.0    # beta ramps up from 0 over this fraction of the steps (0 = constant)
+  val_windows: 2000        # held-out contexts for the per-epoch val loss and the evaluation (0 = all)
+  eval_k: 8                # candidates per context in the evaluation (paper K = 8)
+  seed: 0
+  num_threads: 0
+  device: auto
+  max_train_minutes: 0.0   # 0 = no cap
+  progress: true
+
+planner:                   # propose-imagine-evaluate-select (paper section 3.6)
+  candidates: 8            # K chunks per step (H = world_model.horizon_len)
+  tau: null                # admissibility threshold on c_safe; null = calibrated on validation chunks
+  tau_rule: youden         # youden (max TPR - FPR, blocked vs free chunks) | free_quantile
+  tau_free_quantile: 0.9   # for free_quantile: share of free validation chunks kept admissible
+  calibration_chunks: 4000 # validation chunks scored to calibrate tau (0 = all)
+  safety_metric: xy        # c_safe's residual: xy (paper eq. 7) | xy_whitened (axes scaled by the ID's predicted std)
+  fallback: wait           # no admissible candidate: wait (stand still) | min_residual
+  proposal_temperature: 1.0 # CVAE prior sampled as N(0, t^2 I); > 1 widens the candidates
+  proposal_include_mean: true # candidate 0 = the prior's mode
+  jpeg_roundtrip: true     # observations pass the collection's JPEG codec, as the cached frames did
+  num_threads: 1           # torch threads per evaluation worker
+  device: cpu
+
+eval:                      # stages 05 / 06: closed loop, no keep-out gate (SPEC section 4)
+  episodes: 100            # fixed home test episodes (the stage-01 calibration's episodes)
+  transfer_episodes: 100   # zero-shot transfer family, final_position (0 = skip)
+  methods: [social_wm, astar, orca]
+  subgoal_spacing_m: 1.0   # topological-memory node spacing along the reference route
+  seed: 0
+  workers: 0               # 0 = one process per CPU core
+  plot_episodes: 4
+  progress: true
+
 profiles:
   test:
     sim:
@@ -135,9 +186,20 @@ profiles:
       batch_size: 16
     world_model: {tokens: 4, dim: 32, layers: 1, heads: 2, history_len: 3, horizon_len: 3, action_emb_dim: 16, id_hidden: 64, id_token_dim: 8}
     train_wm: {pretrain_epochs: 2, joint_epochs: 2, batch_size: 16, lr: 0.001, sigreg_projections: 32, val_windows: 200, progress: false}
+    cvae: {latent_dim: 4, hidden: 32, layers: 1}
+    train_cvae: {epochs: 2, batch_size: 32, val_windows: 100, eval_k: 4, progress: false}
+    planner: {candidates: 4, calibration_chunks: 200}
+    eval: {episodes: 3, transfer_episodes: 2, workers: 2, plot_episodes: 2, progress: false}
   default:   # scaled down for 2 CPU cores and a 25-minute training budget
     world_model: {tokens: 16, dim: 64, layers: 3, heads: 4, history_len: 4, horizon_len: 4}
-    train_wm: {pretrain_epochs: 5, joint_epochs: 6, windows_per_epoch: 8000, lr: 0.001, lambda_id: 0.5, sigreg_projections: 64, val_windows: 1000, max_train_minutes: 7.0}
+    # lambda_id_imagined > 0 (not in the paper): the ID head also learns on imagined transitions, which the planner scores
+    train_wm: {pretrain_epochs: 5, joint_epochs: 6, windows_per_epoch: 8000, lr: 0.001, lambda_id: 0.5, lambda_id_imagined: 0.5, sigreg_projections: 64, val_windows: 1000, max_train_minutes: 7.0}
+    train_cvae: {epochs: 8, max_train_minutes: 4.0}   # base CVAE (2.9M parameters at M=16, D=64): ~3 min on 2 cores
+    # the behaviour data's chunks hold one intent for 3-10 steps, so given the history the CVAE's
+    # prior is peaked on "continue"; a warmer prior gives the planner real alternatives
+    # xy_whitened: chunk-level AUROC of c_safe on validation 0.83 against 0.79 for the paper's plain xy norm
+    planner: {proposal_temperature: 2.0, safety_metric: xy_whitened}
+    eval: {transfer_episodes: 50}
   paper:
     sim:
       camera: {width: 224, height: 224}
@@ -153,3 +215,5 @@ profiles:
       name: dinov2_vits14
       image_size: 224
     train_wm: {pretrain_epochs: 20, joint_epochs: 10, batch_size: 128, sigreg_projections: 1024}
+    # base cvae at M=16, D=384, T=8, H=8: 5.5M parameters (paper: ~5M); K = 8 candidates as the planner's
+    train_cvae: {epochs: 30, val_windows: 5000, eval_k: 8}

@@ -24,6 +24,7 @@ from socialwm.report.figures import md_table  # noqa: E402
 
 PAPER_TRANSITIONS = 463_645
 PAPER_EPISODES = 11_676
+PAPER_PLANNING_MS = 51          # CVAE planning step on an NVIDIA A5000 (paper section "Efficiency and Latency")
 
 
 def bench_sim(sim_cfg, size: int, steps: int, repeats: int, collect_cfg=None) -> dict:
@@ -74,6 +75,61 @@ def bench_encoders(enc_cfg, sizes: list[int]) -> list[dict]:
         res = bench_encoder(dataclasses.replace(enc_cfg, image_size=size), image_size=size, batch=64)
         out.append(dict(size=size, **res))
     return out
+
+
+def bench_planner(params, artifacts_root: Path, steps: int, repeats: int) -> dict | None:
+    """Per-step latency of the Social-WM planner (encode + propose K + imagine + evaluate + select)
+    from the trained checkpoints, in closed loop on the first fixed test episodes, at 1 thread and
+    at every core. None when stages 03 / 04 have not run."""
+    import torch
+
+    from socialwm.eval.episodes import eval_sim_config, make_episode_set
+    from socialwm.eval.runner import episode_context
+    from socialwm.planner.social_wm import build_social_wm
+    from socialwm.sim.env import SocialNavEnv
+
+    wm_path = artifacts_root / "train_wm" / "social_wm" / "model.pt"
+    cvae_path = artifacts_root / "train_cvae" / "model.pt"
+    if not (wm_path.is_file() and cvae_path.is_file()):
+        return None
+    calib = artifacts_root / "eval" / "planner_calibration.json"
+    tau = io.read_json(calib, "planner calibration")["tau"] if calib.exists() else 1.0
+    sim = eval_sim_config(params["sim"], "home")
+    policy = build_social_wm(sim, params["encoder"], str(wm_path), str(cvae_path), params["planner"], tau,
+                             params["collect"].jpeg_quality)
+    env = SocialNavEnv(sim, mode="eval")
+    episodes = make_episode_set(params["sim"], "home", 4, params["eval"].seed)["episodes"]
+    rows = []
+    for threads in sorted({1, os.cpu_count() or 1}):
+        torch.set_num_threads(threads)
+        totals, encodes = [], []
+        for r in range(repeats):
+            spec = episodes[r % len(episodes)]
+            obs, info = env.reset(seed=int(spec["seed"]), options={"episode": spec})
+            policy.reset(episode_context(env, info, spec, "final_position", params["eval"].subgoal_spacing_m))
+            lat = []
+            for i in range(steps + 5):
+                t0 = time.perf_counter()
+                action = policy.act(obs, info)
+                if i >= 5:                                   # the first steps warm the allocator up
+                    lat.append(1000 * (time.perf_counter() - t0))
+                obs, _, term, trunc, info = env.step(action)
+                if term or trunc:
+                    obs, info = env.reset(seed=int(spec["seed"]), options={"episode": spec})
+                    policy.reset(episode_context(env, info, spec, "final_position", params["eval"].subgoal_spacing_m))
+            t0 = time.perf_counter()
+            for _ in range(20):
+                policy.encode_images(obs["rgb"][None])
+            encodes.append(1000 * (time.perf_counter() - t0) / 20)
+            totals.append(lat)
+        medians = [statistics.median(x) for x in totals]
+        rows.append(dict(threads=threads, median_ms=statistics.median(medians),
+                         p95_ms=float(np.percentile(np.concatenate(totals), 95)),
+                         encode_ms=statistics.median(encodes), runs=repeats, steps=steps,
+                         candidates=params["planner"].candidates, horizon=policy.wm.cfg.horizon_len))
+    env.close()
+    torch.set_num_threads(1)
+    return {"rows": rows, "goal_ms": PAPER_PLANNING_MS}
 
 
 def main(argv=None):
@@ -130,10 +186,22 @@ def main(argv=None):
             minutes = frames / own[0]["images_per_s"] / 60
             lines += [f"Encoding this profile's {frames} collected frames at {own[0]['size']}x{own[0]['size']} "
                       f"takes about **{minutes:.1f} min** at that rate (goal for the default profile: at most 10).", ""]
+    planner = bench_planner(params, Path(args.artifacts) / args.profile, 40 if args.quick else 200,
+                            args.repeats)
+    if planner:
+        r0 = planner["rows"][0]
+        lines += [f"## Social-WM planning step (K={r0['candidates']}, H={r0['horizon']}, encoding included)", "",
+                  "Closed loop on the first fixed test episodes, `final_position`, timing `policy.act` "
+                  f"(median of {r0['runs']} runs of {r0['steps']} steps; the p95 pools every step).", "",
+                  md_table(["torch threads", "median [ms]", "p95 [ms]", "of which encoding [ms]", "goal [ms]"],
+                           [[r["threads"], round(r["median_ms"], 1), round(r["p95_ms"], 1), round(r["encode_ms"], 1),
+                             f"{planner['goal_ms']} (paper, A5000 GPU)"] for r in planner["rows"]]), ""]
+    else:
+        lines += ["## Social-WM planning step", "", "Skipped: run stages 03 and 04 first (make train_cvae).", ""]
     out = Path(args.reports) / args.profile / "bench.md"
     io.write_text(out, "\n".join(lines))
     io.write_json(out.with_suffix(".json"), dict(sim=sim_rows, collect_224=coll_224, projected_paper_collect_h=projected_h,
-                                                 encoders=enc_rows, machine=machine_description()))
+                                                 encoders=enc_rows, planner=planner, machine=machine_description()))
     print("\n".join(lines))
     print(f"wrote {out}")
 

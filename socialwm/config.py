@@ -28,20 +28,10 @@ class ParamsError(PipelineError, ValueError):
 
 
 def _section_types() -> dict[str, type]:
-    """Section name -> dataclass. Imported lazily so `socialwm.config` stays light."""
-    from socialwm.collect import CollectConfig
-    from socialwm.encoders.config import EncodeCacheConfig, EncoderConfig
-    from socialwm.sim.config import SimConfig
-    from socialwm.wm.config import TrainWMConfig, WorldModelConfig
+    """Section name -> dataclass (the table lives in `socialwm.sections`)."""
+    from socialwm.sections import section_types
 
-    return {
-        "sim": SimConfig,
-        "collect": CollectConfig,
-        "encoder": EncoderConfig,
-        "encode_cache": EncodeCacheConfig,
-        "world_model": WorldModelConfig,
-        "train_wm": TrainWMConfig,
-    }
+    return section_types()
 
 
 def bound_problem(meta, value) -> str | None:

@@ -30,16 +30,9 @@ from typing import Any, Iterator
 from socialwm import io
 from socialwm.config import ParamsError, load_params, resolve_raw
 from socialwm.errors import PipelineError
+from socialwm.sections import STAGE_SECTIONS  # stage -> params sections of its stamp
 
 ROOT = Path(__file__).resolve().parent.parent
-
-# Stage name -> the params sections whose change makes it stale. Code and input artifacts
-# are tracked by the Makefile; this is only the params half of the staleness rule.
-STAGE_SECTIONS: dict[str, tuple[str, ...]] = {
-    "collect": ("sim", "collect"),
-    "encode_cache": ("encoder", "encode_cache"),
-    "train_wm": ("world_model", "train_wm"),
-}
 
 
 def stamp_text(params_path: str | Path, profile: str, stage_name: str) -> str:

@@ -46,9 +46,24 @@ def test_chain_writes_the_contracted_artifacts(chain):
     assert set(diag["auroc"]) == {"all", "easy", "hard"}
     assert (a / "train_wm" / "social_wm" / "model.pt").exists() and (a / "train_wm" / "latent_wm" / "model.pt").exists()
     assert "figures/wm_roc.png" in (r / "wm.md").read_text()
+    cvae = json.loads((a / "train_cvae" / "summary.json").read_text())
+    assert {"recon_l1_physical", "diversity_pairwise_l2", "best_of_k_l1", "min_ade_m", "k", "val_l1"} <= set(cvae)
+    assert (a / "train_cvae" / "model.pt").exists() and "figures/cvae_samples.png" in (r / "cvae.md").read_text()
     report = (r / "collect.md").read_text()
     assert "blocked fraction" in report and "figures/collect_frames.png" in report
     assert (r / "figures" / "collect_frames.png").stat().st_size > 0
+    rates = {"episodes", "SR", "SPL", "PSC", "H-Coll", "timeout", "ci95", "latency_ms"}
+    for goal, methods in (("final_position", ("social_wm", "astar", "orca")), ("position_subgoal", ("social_wm",)),
+                          ("image_subgoal", ("social_wm",)), ("final_image", ("social_wm",))):
+        for method in methods:
+            out = a / "eval" / goal / method
+            metrics = json.loads((out / "metrics.json").read_text())
+            assert rates <= set(metrics) and set(metrics["ci95"]) >= {"SR", "SPL", "PSC", "H-Coll"}
+            assert {"median", "p95"} <= set(metrics["latency_ms"])
+            assert len(list((out / "episodes").glob("*.npz"))) == metrics["episodes"] == 3
+        assert f"figures/eval_{goal}_topdown.png" in (r / f"eval_{goal}.md").read_text()
+    assert json.loads((a / "eval_transfer" / "final_position" / "orca" / "metrics.json").read_text())["episodes"] == 2
+    assert "tau" in json.loads((a / "eval" / "planner_calibration.json").read_text())
 
 
 def test_up_to_date_chain_reruns_nothing(chain):
@@ -58,19 +73,37 @@ def test_up_to_date_chain_reruns_nothing(chain):
     assert "stages/0" not in again.stdout, again.stdout
 
 
+def test_an_eval_setting_reruns_the_eval_stages_only(chain, tmp_path):
+    _, args, _ = chain
+    raw = yaml.safe_load((ROOT / "params.yaml").read_text())
+    raw["profiles"]["test"]["eval"]["plot_episodes"] = 1      # changes the reports, not the episodes
+    params = tmp_path / "params.yaml"
+    params.write_text(yaml.safe_dump(raw))
+    edited = make(*args, f"PARAMS={params}")
+    assert edited.returncode == 0, edited.stdout[-2000:] + edited.stderr[-2000:]
+    ran = [s for s in ("01_collect", "02_encode_cache", "03_train_wm", "04_train_cvae", "05_eval_position",
+                       "06_eval_image_subgoal") if f"stages/{s}.py" in edited.stdout]
+    assert ran == ["05_eval_position", "06_eval_image_subgoal"], edited.stdout
+
+
 def test_editing_one_section_reruns_its_stage_and_downstream_only(chain, tmp_path):
     tmp, args, _ = chain
     raw = yaml.safe_load((ROOT / "params.yaml").read_text())
     raw["profiles"]["test"]["encoder"]["tokens"] = 4  # the test world model pools to M=4 too
     params = tmp_path / "params.yaml"
     params.write_text(yaml.safe_dump(raw))
-    edited = make(*args, f"PARAMS={params}")
+    edited = make(*[a if a != "all" else "train_wm" for a in args], f"PARAMS={params}")
     assert edited.returncode == 0, edited.stdout[-2000:] + edited.stderr[-2000:]
     assert "stages/01_collect.py" not in edited.stdout
     assert "stages/02_encode_cache.py" in edited.stdout
     assert "stages/03_train_wm.py" in edited.stdout  # its input changed
     manifest = json.loads((tmp / "artifacts" / "test" / "encode_cache" / "manifest.json").read_text())
     assert manifest["tokens"] == 4
+
+
+def test_make_eval_rejects_an_unknown_goal():
+    proc = make("eval", "GOAL=final_pose", "PROFILE=test")
+    assert proc.returncode != 0 and "GOAL must be one of" in proc.stdout + proc.stderr
 
 
 def test_a_missing_input_is_one_line_naming_the_file(tmp_path):

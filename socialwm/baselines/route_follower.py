@@ -79,24 +79,28 @@ class RouteFollower:
         dist_goal = math.hypot(tgx, tgy)
         if dist_goal < self.stop_m:
             return np.zeros(3, np.float32)
-        if dist_goal < 1.0:
+        self._prepare(info["route"])
+        near_goal = dist_goal < 1.0
+        if len(self._route) < 2:
             tx, ty = gx, gy
         else:
-            self._prepare(info["route"])
-            if len(self._route) < 2:
+            arc = self._project((x, y))
+            cum = self._cum_l
+            # head straight for the goal only on the route's last segment (a wall may separate a
+            # goal that is close in a straight line)
+            near_goal = near_goal and arc >= cum[-2] - self.corner_m
+            if near_goal:
                 tx, ty = gx, gy
             else:
-                arc = self._project((x, y))
                 # never cut a corner: the lookahead stops at the next route vertex until the
                 # robot is within corner_m of it (route vertices keep the robot radius)
-                cum = self._cum_l
                 nxt = cum[bisect_right(cum, arc + self.corner_m)
                           if arc + self.corner_m < cum[-1] else -1]
                 tx, ty = self._point(min(arc + self.lookahead_m, nxt))
         err = math.atan2(ty - y, tx - x) - yaw
         err = (err + math.pi) % _TWO_PI - math.pi
         yaw_cmd = min(max(err, -rc.yaw_max_rad), rc.yaw_max_rad)
-        if dist_goal < 1.0:
+        if near_goal:
             gb0, gb1 = c * tgx + s * tgy, -s * tgx + c * tgy
             fwd = min(max(gb0, 0.0 if abs(err) > self.align_rad else rc.fwd_min_m), rc.fwd_max_m)
             lat = min(max(gb1, -rc.lat_max_m), rc.lat_max_m) if abs(err) < 1.2 else 0.0

@@ -7,8 +7,12 @@ import numpy as np
 
 from socialwm import io
 from socialwm.report.figures import md_table, plt, save_figure, save_image
+from socialwm.report.paper import paper_numbers
 
-PAPER = dict(episodes=11676, transitions=463645, blocked_fraction=0.181, scenes=200, astar_hcoll=0.548)
+_DATA, _MAIN = paper_numbers()["data"], paper_numbers()["main_results"]
+PAPER = dict(episodes=_DATA["train_episodes"], transitions=_DATA["transitions"],
+             blocked_fraction=round(_DATA["blocked_fraction_pct"] / 100, 4), scenes=_DATA["train_scenes"],
+             astar_hcoll=round(_MAIN["social_hm3d"]["astar"][_MAIN["columns"].index("H-Coll")] / 100, 4))
 
 
 def _scene_walls(scene_id: str) -> np.ndarray:

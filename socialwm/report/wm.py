@@ -7,13 +7,13 @@ import numpy as np
 
 from socialwm import io
 from socialwm.report.figures import md_table, plt, save_figure
+from socialwm.report.paper import paper_numbers
 from socialwm.wm.diagnostic import roc_curve
 
 # paper Table "residual" (Social-HM3D, DINOv2-small, 22,512 transitions of 584 held-out episodes)
-PAPER = {"all": {"blocked": 0.97, "free": 0.26, "auroc": 0.961},
-         "easy": {"blocked": 0.99, "free": 0.09, "auroc": 0.988},
-         "hard": {"blocked": 0.99, "free": 0.10, "auroc": 0.995},
-         "id_mae_free": 0.10, "blocked_fraction": {"all": 0.181, "easy": 0.13, "hard": 0.368}}
+_RES = paper_numbers()["residual"]
+PAPER = {**{name: dict(zip(("blocked", "free", "auroc"), _RES[name])) for name in ("all", "easy", "hard")},
+         "id_mae_free": _RES["id_mae_free"], "blocked_fraction": _RES["blocked_fraction"]}
 CURVES = (("tf", "one-step (teacher-forced)"), ("ol", "open-loop H steps"), ("sig", "SIGReg"), ("id", "ID NLL"))
 
 

@@ -57,7 +57,8 @@ class TrainWMConfig:
     trunk (L_tf + L_ol + L_sig); joint_epochs then continue each variant with its ID head
     (random init, lr x id_lr_mult). An epoch is `windows_per_epoch` windows drawn from the train
     split (0 = every window once). lambda_*: loss weights of eq. 6; lambda_id_imagined weighs an
-    extra ID NLL on the predictor's teacher-forced transitions (0 = the paper's objective).
+    extra ID NLL on the predictor's own transitions, teacher-forced and along the open-loop chunk,
+    labelled with the realized actions: the transitions the planner scores (0 = the paper's objective).
     sigreg_projections: fresh random directions per step; sigreg_knots on [0, sigreg_t_max].
     val_windows: held-out windows scored every epoch (0 = all). diag_*: the residual diagnostic.
     max_train_minutes: safety cap per phase (pretrain, each variant); when reached, the phase stops

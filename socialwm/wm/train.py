@@ -85,9 +85,16 @@ class Objective(nn.Module):
             out["id_mae"] = (mean.float() - target).abs().mean().detach()
             loss = loss + cfg.lambda_id * out["id"]
             if cfg.lambda_id_imagined > 0:
-                p_in, zc = (pred.detach(), z[:, :T].detach()) if self.id_mode == "probe" else (pred, z[:, :T])
-                mean_i, log_var_i = m.inverse_normalized(zc, p_in)
-                out["id_imagined"] = gaussian_nll(target[:, :T], mean_i.float(), log_var_i.float()).mean()
+                # the transitions the planner scores: teacher-forced (real z_t -> predicted z_t+1) and
+                # the open-loop chunk (imagined -> imagined), each labelled with the realized action
+                ol_z = torch.cat(future, dim=1)                                        # (B, H, M, D)
+                src = torch.cat([z[:, :T], z[:, T - 1:T], ol_z[:, :-1]], dim=1)
+                dst = torch.cat([pred, ol_z], dim=1)
+                if self.id_mode == "probe":
+                    src, dst = src.detach(), dst.detach()
+                mean_i, log_var_i = m.inverse_normalized(src, dst)
+                target_i = torch.cat([target[:, :T], target[:, T - 1:T - 1 + H]], dim=1)
+                out["id_imagined"] = gaussian_nll(target_i, mean_i.float(), log_var_i.float()).mean()
                 loss = loss + cfg.lambda_id_imagined * out["id_imagined"]
         out["loss"] = loss
         return out

@@ -1,0 +1,320 @@
+"""Stage 04 training: the CVAE proposer on the latents of the frozen social_wm world model.
+
+The world model is loaded from its checkpoint and stays frozen (eval mode, no gradient): it turns
+the current frame's cached encoder tokens into z_t, the CVAE learns p(a_{t:t+H-1} | z_t, a_{t-T+1:t-1})
+(eq. cvae) with AdamW under linear warmup + cosine decay, beta optionally ramped up from 0.
+
+<out>/checkpoint.pt is written every epoch (model, optimiser, step, history) and resumed from
+when it matches the run's settings and world model; epoch e's contexts and noise are drawn from
+generators seeded by (seed, e), so an interrupted and resumed run ends exactly where an
+uninterrupted one does. When training is done: <out>/model.pt, <out>/history.json, and the
+held-out evaluation (`evaluate`).
+"""
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+from tqdm import tqdm
+
+from socialwm import io
+from socialwm.cvae.config import CVAEConfig, TrainCVAEConfig
+from socialwm.cvae.data import Contexts
+from socialwm.cvae.model import CVAE, CheckpointError, integrate_chunk
+from socialwm.wm.data import cache_shape, open_split
+from socialwm.wm.model import WorldModel, load_world_model
+from socialwm.wm.train import _seed, lr_factor
+
+log = logging.getLogger(__name__)
+AXES = ("fwd_m", "lat_m", "yaw_rad")
+N_EXAMPLES = 6   # val contexts kept for the report's sample figure
+
+
+def resolve_device(name: str) -> torch.device:
+    if name == "cuda" and not torch.cuda.is_available():
+        raise ValueError("train_cvae.device: 'cuda' requested but CUDA is not available; use 'auto' or 'cpu'")
+    return torch.device("cuda" if name == "auto" and torch.cuda.is_available() else ("cpu" if name == "auto" else name))
+
+
+def load_frozen_world_model(wm_path, device, action_bounds=None) -> WorldModel:
+    """The world model in eval mode with gradients off; checks its action bounds against `action_bounds`
+    ((low, high) of sim.robot) when given."""
+    try:
+        wm = load_world_model(wm_path, map_location=device)
+    except ValueError as err:
+        raise CheckpointError(str(err)) from None
+    if action_bounds is not None:
+        want = np.asarray(action_bounds, np.float64)
+        have = np.stack([wm.actions.low.cpu().numpy(), wm.actions.high.cpu().numpy()]).astype(np.float64)
+        if want.shape != (2, 3) or not np.allclose(want, have, atol=1e-6):
+            raise CheckpointError(f"{wm_path}: the world model was trained with action bounds {have.tolist()}, "
+                                  f"sim.robot gives {want.tolist()}; rerun stage 03 (make train_wm)")
+    for p in wm.parameters():
+        p.requires_grad_(False)
+    return wm.eval()
+
+
+def param_groups(model: nn.Module, weight_decay: float) -> list[dict]:
+    decay = [p for p in model.parameters() if p.dim() >= 2]
+    no_decay = [p for p in model.parameters() if p.dim() < 2]
+    return [{"params": decay, "weight_decay": weight_decay}, {"params": no_decay, "weight_decay": 0.0}]
+
+
+class Trainer:
+    """Epoch loop, validation and checkpoints of one CVAE run in `out_dir`."""
+
+    def __init__(self, model: CVAE, wm: WorldModel, train: Contexts, val: Contexts, cfg: TrainCVAEConfig,
+                 out_dir: Path, device, fingerprint: dict):
+        self.model, self.wm, self.train_c, self.val_c, self.cfg = model, wm, train, val, cfg
+        self.dir, self.device, self.fingerprint = Path(out_dir), device, fingerprint
+        self.optimizer = torch.optim.AdamW(param_groups(model, cfg.weight_decay), lr=cfg.lr, betas=(0.9, 0.95))
+        self.per_epoch = cfg.windows_per_epoch or len(train)
+        self.steps_per_epoch = max(1, math.ceil(self.per_epoch / cfg.batch_size))
+        self.total_steps = self.steps_per_epoch * cfg.epochs
+        self.step, self.epoch, self.history, self.truncated = 0, 0, [], False
+        self.val_rows = np.random.default_rng(_seed(cfg.seed, "cvae", "val")).permutation(len(val))[:cfg.val_windows or len(val)]
+
+    # ---- checkpoint ----
+    @property
+    def ckpt_path(self) -> Path:
+        return self.dir / "checkpoint.pt"
+
+    def save_checkpoint(self) -> None:
+        state = {"fingerprint": self.fingerprint, "epoch": self.epoch, "step": self.step, "history": self.history,
+                 "model": self.model.state_dict(), "optimizer": self.optimizer.state_dict()}
+        with io.atomic_path(self.ckpt_path) as tmp:
+            torch.save(state, tmp)
+
+    def try_resume(self) -> bool:
+        if not self.ckpt_path.is_file():
+            return False
+        try:
+            state = torch.load(self.ckpt_path, map_location=self.device, weights_only=False)
+        except (RuntimeError, EOFError, OSError) as err:
+            log.warning("train_cvae: unreadable checkpoint %s (%s); starting over", self.ckpt_path, err)
+            return False
+        if state.get("fingerprint") != self.fingerprint:
+            log.info("train_cvae: checkpoint %s was made with other settings; starting over", self.ckpt_path)
+            return False
+        self.model.load_state_dict(state["model"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.epoch, self.step, self.history = state["epoch"], state["step"], state["history"]
+        log.info("train_cvae: resumed after epoch %d/%d", self.epoch, self.cfg.epochs)
+        return True
+
+    # ---- loops ----
+    def encode(self, batch: dict) -> torch.Tensor:
+        with torch.no_grad():
+            return self.wm.encode(batch["tokens"]).float()
+
+    def beta_now(self) -> float:
+        ramp = self.cfg.beta_warmup_frac * self.total_steps
+        return self.cfg.beta * (min(1.0, (self.step + 1) / ramp) if ramp >= 1 else 1.0)
+
+    def train_epoch(self, epoch: int) -> dict:
+        self.model.train()
+        cfg, n = self.cfg, len(self.train_c)
+        rng = np.random.default_rng(_seed(cfg.seed, "cvae", epoch))
+        rows = rng.choice(n, self.per_epoch, replace=self.per_epoch > n) if cfg.windows_per_epoch else rng.permutation(n)
+        torch.manual_seed(_seed(cfg.seed, "cvae", epoch, "torch"))
+        sums: dict[str, float] = {}
+        bar = tqdm(range(self.steps_per_epoch), desc=f"cvae {epoch + 1}/{cfg.epochs}", leave=False, disable=not cfg.progress)
+        for i in bar:
+            f = lr_factor(self.step, self.total_steps, cfg.warmup_frac, cfg.min_lr_frac)
+            for g in self.optimizer.param_groups:
+                g["lr"] = cfg.lr * f
+            batch = self.train_c.batch(rows[i * cfg.batch_size:(i + 1) * cfg.batch_size], self.device)
+            beta = self.beta_now()
+            out = self.model(self.encode(batch), batch["a_hist"], batch["chunk"], beta)
+            self.optimizer.zero_grad(set_to_none=True)
+            out["loss"].backward()
+            if cfg.grad_clip > 0:
+                nn.utils.clip_grad_norm_(self.model.parameters(), cfg.grad_clip)
+            self.optimizer.step()
+            self.step += 1
+            for k, v in out.items():
+                sums[k] = sums.get(k, 0.0) + float(v.detach())
+            sums["beta"] = sums.get("beta", 0.0) + beta
+            if i % 20 == 0:
+                bar.set_postfix(l1=f"{sums['l1'] / (i + 1):.4f}", kl=f"{sums['kl'] / (i + 1):.2f}", lr=f"{cfg.lr * f:.1e}")
+        return {k: v / self.steps_per_epoch for k, v in sums.items()}
+
+    @torch.no_grad()
+    def validate(self) -> dict:
+        """Held-out recon / KL with one posterior draw (fixed noise); loss at the full beta."""
+        self.model.eval()
+        sums, count = {}, 0
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(_seed(self.cfg.seed, "cvae", "val", "torch"))
+            for lo in range(0, len(self.val_rows), self.cfg.batch_size):
+                part = self.val_rows[lo:lo + self.cfg.batch_size]
+                batch = self.val_c.batch(part, self.device)
+                out = self.model(self.encode(batch), batch["a_hist"], batch["chunk"], self.cfg.beta)
+                for k, v in out.items():
+                    sums[k] = sums.get(k, 0.0) + float(v) * len(part)
+                count += len(part)
+        return {k: v / max(count, 1) for k, v in sums.items()}
+
+    def run(self, deadline: float | None, stop_after_epoch: int | None = None) -> list[dict]:
+        self.try_resume()
+        while self.epoch < self.cfg.epochs:
+            if deadline is not None and time.monotonic() > deadline:
+                log.warning("train_cvae: max_train_minutes reached; stopping after epoch %d/%d", self.epoch, self.cfg.epochs)
+                self.truncated = True
+                break
+            t0 = time.perf_counter()
+            train = self.train_epoch(self.epoch)
+            val = self.validate()
+            self.epoch += 1
+            self.history.append({"epoch": self.epoch, "step": self.step, "seconds": round(time.perf_counter() - t0, 2),
+                                 "train": train, "val": val})
+            log.info("cvae epoch %d/%d: train l1 %.4f kl %.2f (beta %.3g) | val l1 %.4f kl %.2f loss %.3f  %.0fs",
+                     self.epoch, self.cfg.epochs, train["l1"], train["kl"], train["beta"], val["l1"], val["kl"],
+                     val["loss"], self.history[-1]["seconds"])
+            self.save_checkpoint()
+            if stop_after_epoch is not None and self.epoch >= stop_after_epoch:
+                break  # used by tests to simulate an interruption
+        return self.history
+
+
+# ------------------------------------------------------------------------------------------
+# held-out evaluation
+# ------------------------------------------------------------------------------------------
+def _mean_pairwise(x: torch.Tensor) -> torch.Tensor:
+    """x (B, K, F) -> (B,) mean L2 distance over the K(K-1)/2 pairs."""
+    k = x.shape[1]
+    d = torch.cdist(x, x)
+    iu = torch.triu_indices(k, k, 1)
+    return d[:, iu[0], iu[1]].mean(-1)
+
+
+@torch.no_grad()
+def evaluate(model: CVAE, wm: WorldModel, contexts: Contexts, rows: np.ndarray, k: int, batch_size: int,
+             seed: int, device) -> tuple[dict, dict]:
+    """Held-out numbers of the proposer on contexts[rows] -> (numbers, examples).
+
+    Reconstruction: the posterior-mean decode of each recorded chunk, L1 per axis in physical units
+    (beside a repeat-the-last-action baseline). Proposals: k chunks per context from the prior, in
+    normalised action units: mean pairwise L2 between the k chunks (diversity), mean and best-of-k
+    per-element L1 to the recorded chunk, the zero-noise mode's L1; integrated into robot-frame xy
+    trajectories: minADE / minFDE over the k [m] and the mean pairwise distance of their end points [m].
+    examples: the first N_EXAMPLES contexts' recorded / realized chunks and k samples (physical)."""
+    model.eval()
+    gen = torch.Generator(device=device).manual_seed(_seed(seed, "cvae", "eval"))
+    acc: dict[str, torch.Tensor] = {}
+    n, kl_dims = 0, None
+    examples = {}
+
+    def add(name, value):
+        acc[name] = acc.get(name, 0.0) + value.double().sum(0)
+
+    for lo in range(0, len(rows), batch_size):
+        batch = contexts.batch(rows[lo:lo + batch_size], device)
+        z = wm.encode(batch["tokens"]).float()
+        a_hist, chunk = batch["a_hist"], batch["chunk"]
+        b = len(chunk)
+        add("recon_abs", (model.reconstruct(z, a_hist, chunk) - chunk).abs().mean(1))            # (B, 3)
+        last = torch.nan_to_num(a_hist[:, -1], nan=0.0) if a_hist.shape[1] else torch.zeros_like(chunk[:, 0])
+        add("repeat_abs", (last[:, None] - chunk).abs().mean(1))
+        c = model.condition(z, a_hist)
+        mean, log_var = model.posterior(model.actions.normalize(chunk), c)
+        add("kl_dims", 0.5 * (mean.square() + log_var.exp() - 1.0 - log_var))                   # (B, latent)
+        samples = model.sample(z, a_hist, k, generator=gen)                                       # (B, k, H, 3)
+        s_norm, target = model.actions.normalize(samples), model.actions.normalize(chunk)
+        l1 = (s_norm - target[:, None]).abs().mean(dim=(2, 3))                                    # (B, k)
+        add("sample_l1", l1.mean(1))
+        add("best_l1", l1.min(1).values)
+        add("pairwise_l2", _mean_pairwise(s_norm.flatten(2)))
+        mode = model.sample(z, a_hist, 1, include_mean=True)[:, 0]
+        add("mode_l1", (model.actions.normalize(mode) - target).abs().mean(dim=(1, 2)))
+        xy_s = integrate_chunk(samples.cpu())[..., 1:, :2]                                      # (B, k, H, 2)
+        xy_d = integrate_chunk(chunk.cpu())[..., 1:, :2]                                        # (B, H, 2)
+        dist = (xy_s - xy_d[:, None]).norm(dim=-1)                                              # (B, k, H)
+        add("min_ade", dist.mean(-1).min(1).values)
+        add("min_fde", dist[..., -1].min(1).values)
+        add("endpoint_spread", _mean_pairwise(xy_s[:, :, -1]))
+        if not examples:
+            m = min(N_EXAMPLES, b)
+            examples = {"chunk": chunk[:m].cpu().numpy(), "realized": batch["realized"][:m].cpu().numpy(),
+                        "blocked": batch["blocked"][:m].cpu().numpy(), "samples": samples[:m].cpu().numpy(),
+                        "a_hist": a_hist[:m].cpu().numpy()}
+        n += b
+    mean_of = {key: (v / max(n, 1)).tolist() for key, v in acc.items()}
+    kl_dims = mean_of.pop("kl_dims")
+    numbers = {
+        "n_contexts": n, "k": k,
+        "recon_l1_physical": dict(zip(AXES, mean_of["recon_abs"])),
+        "repeat_last_l1_physical": dict(zip(AXES, mean_of["repeat_abs"])),
+        "kl": float(sum(kl_dims)), "active_latent_dims": int(sum(v > 0.01 for v in kl_dims)),
+        "diversity_pairwise_l2": mean_of["pairwise_l2"],
+        "sample_l1": mean_of["sample_l1"], "best_of_k_l1": mean_of["best_l1"], "mode_l1": mean_of["mode_l1"],
+        "min_ade_m": mean_of["min_ade"], "min_fde_m": mean_of["min_fde"], "endpoint_spread_m": mean_of["endpoint_spread"],
+    }
+    return numbers, examples
+
+
+# ------------------------------------------------------------------------------------------
+# the stage's entry point
+# ------------------------------------------------------------------------------------------
+def train_cvae(collect_dir, cache_dir, wm_path, out_dir, cvae_cfg: CVAEConfig, train_cfg: TrainCVAEConfig,
+               action_bounds=None, stop_after_epoch: int | None = None) -> dict:
+    """Train the CVAE proposer on the frozen world model at `wm_path`, then evaluate it on the val split.
+
+    T (history) and H (chunk length) are the world model's history_len / horizon_len. action_bounds:
+    optional ((fwd_min, -lat_max, -yaw_max), (fwd_max, lat_max, yaw_max)) that the world model's must
+    match. Writes out_dir/{checkpoint.pt, history.json, model.pt}. Returns {"history", "complete",
+    "truncated", "model_path", "evaluation" (see `evaluate`; None when incomplete), "examples",
+    "n_train_contexts", "n_val_contexts", "parameters", "train_s"}.
+    stop_after_epoch: stop after that many epochs (simulates an interruption)."""
+    out_dir, cfg = Path(out_dir), train_cfg
+    device = resolve_device(cfg.device)
+    threads_before = torch.get_num_threads()
+    if cfg.num_threads > 0:
+        torch.set_num_threads(cfg.num_threads)
+    try:
+        wm = load_frozen_world_model(wm_path, device, action_bounds)
+        T, H = wm.cfg.history_len, wm.cfg.horizon_len
+        train_shards, val_shards = open_split(collect_dir, cache_dir, "train"), open_split(collect_dir, cache_dir, "val")
+        m_c, c = cache_shape(train_shards)
+        if (m_c, c) != (wm.cache_tokens, wm.token_dim):
+            raise CheckpointError(f"{wm_path}: the world model reads {wm.cache_tokens} x {wm.token_dim} cached tokens, "
+                                  f"the encode cache holds {m_c} x {c}; rerun stage 03 (make train_wm)")
+        train_c, val_c = Contexts(train_shards, T, H), Contexts(val_shards, T, H)
+        if len(train_c) == 0 or len(val_c) == 0:
+            raise ValueError(f"no contexts with a complete H={H}-step chunk in the {'train' if len(train_c) == 0 else 'val'} "
+                             f"episodes; lower world_model.horizon_len or collect longer episodes")
+        log.info("train_cvae: %d train / %d val contexts, T=%d (history %d actions), H=%d, z %d x %d, device %s",
+                 len(train_c), len(val_c), T, T - 1, H, wm.cfg.tokens, wm.cfg.dim, device)
+        fingerprint = {"cvae": asdict(cvae_cfg),
+                       "train": {k: v for k, v in asdict(cfg).items()
+                                 if k not in ("progress", "num_threads", "max_train_minutes", "eval_k", "device")},
+                       "world_model_sha256": io.sha256_file(wm_path), "contexts": [len(train_c), len(val_c)]}
+        torch.manual_seed(cfg.seed)
+        model = CVAE(cvae_cfg, wm.cfg.tokens, wm.cfg.dim, T, H, wm.actions.low.tolist(), wm.actions.high.tolist()).to(device)
+        trainer = Trainer(model, wm, train_c, val_c, cfg, out_dir, device, fingerprint)
+        deadline = time.monotonic() + 60 * cfg.max_train_minutes if cfg.max_train_minutes > 0 else None
+        history = trainer.run(deadline, stop_after_epoch)
+        complete = trainer.epoch >= cfg.epochs or trainer.truncated
+        train_s = round(sum(h["seconds"] for h in history), 2)
+        io.write_json(out_dir / "history.json", {"epochs": cfg.epochs, "history": history, "truncated": trainer.truncated,
+                                                 "windows_per_epoch": trainer.per_epoch,
+                                                 "steps_per_epoch": trainer.steps_per_epoch})
+        result = {"history": history, "complete": bool(complete), "truncated": trainer.truncated,
+                  "model_path": out_dir / "model.pt", "evaluation": None, "examples": {},
+                  "n_train_contexts": len(train_c), "n_val_contexts": len(val_c),
+                  "parameters": sum(p.numel() for p in model.parameters()), "train_s": train_s}
+        if not complete:
+            return result
+        model.save(out_dir / "model.pt", epochs=trainer.epoch, truncated=trainer.truncated,
+                   world_model=str(wm_path), world_model_sha256=fingerprint["world_model_sha256"])
+        result["evaluation"], result["examples"] = evaluate(model, wm, val_c, trainer.val_rows, cfg.eval_k,
+                                                            cfg.batch_size, cfg.seed, device)
+        return result
+    finally:
+        torch.set_num_threads(threads_before)

@@ -1,0 +1,1 @@
+"""Closed-loop evaluation: the fixed test episodes, goals and subgoals, one episode runner for every method."""

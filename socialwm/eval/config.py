@@ -1,0 +1,81 @@
+"""Typed configs of the planner (paper section 3.6) and of the closed-loop evaluation (stages 05 / 06).
+
+Bounds live in ``field(metadata=...)`` and are validated by the params loader and ``__post_init__``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Optional
+
+from socialwm.encoders.config import check_bounds
+
+METHODS = ("social_wm", "astar", "orca")
+TAU_RULES = ("youden", "free_quantile")
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Propose-imagine-evaluate-select.
+
+    candidates: K action chunks proposed per step (H = the world model's horizon_len);
+    tau: admissibility threshold on c_safe (mean ID residual over the chunk, normalised action
+    units), null = calibrated on validation chunks by `tau_rule`: 'youden' maximises TPR - FPR of
+    c_safe for "the recorded chunk holds a blocked step" against "it does not"; 'free_quantile'
+    takes the `tau_free_quantile` quantile of c_safe over fully free chunks (that share of
+    realizable chunks stays admissible). calibration_chunks: validation chunks scored (0 = all).
+    safety_metric: the per-transition residual inside c_safe: 'xy' (the paper's ||a - I(.)||_xy) or
+    'xy_whitened' (each axis divided by the ID head's predicted standard deviation).
+    fallback when no candidate is admissible: 'wait' (no translation, no turn: the robot yields)
+    or 'min_residual' (execute the candidate with the smallest c_safe).
+    proposal_temperature: the CVAE prior is sampled as N(0, temperature^2 I): above 1 widens the
+    candidates beyond the behaviour data's most likely continuation (the paper does not say; 1 =
+    plain prior); proposal_include_mean: candidate 0 is the prior's mode (the likeliest chunk).
+    jpeg_roundtrip: JPEG-compress each observation at the collection's quality before encoding,
+    so that the encoder sees what it saw when the cache was built.
+    """
+
+    candidates: int = field(default=8, metadata={"min": 1, "max": 4096})
+    tau: Optional[float] = field(default=None, metadata={"min": 0.0})
+    tau_rule: str = field(default="youden", metadata={"choices": list(TAU_RULES)})
+    tau_free_quantile: float = field(default=0.9, metadata={"min": 0.5, "max": 1.0})
+    calibration_chunks: int = field(default=4000, metadata={"min": 0})
+    safety_metric: str = field(default="xy", metadata={"choices": ["xy", "xy_whitened"]})
+    fallback: str = field(default="wait", metadata={"choices": ["wait", "min_residual"]})
+    proposal_temperature: float = field(default=1.0, metadata={"min": 0.0, "max": 10.0})
+    proposal_include_mean: bool = True
+    jpeg_roundtrip: bool = True
+    num_threads: int = field(default=1, metadata={"min": 0, "max": 256})
+    device: str = field(default="cpu", metadata={"choices": ["auto", "cpu", "cuda"]})
+
+    def __post_init__(self):
+        check_bounds(self)
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """Closed-loop evaluation (no keep-out gate; SPEC section 4).
+
+    episodes: fixed test episodes of the home family's test split (the same for every method and
+    goal setting; episode i uses seed 10000 * (seed + 1) + i and test scene i mod sim.n_scenes, as the
+    stage-01 difficulty calibration does); transfer_episodes: the same on the transfer family's test
+    split (0 = skip the zero-shot transfer run); methods: which to run; subgoal_spacing_m: arc
+    length between topological-memory nodes; workers: processes (0 = one per core);
+    plot_episodes: episodes per method drawn in the report's top-down figure.
+    """
+
+    episodes: int = field(default=100, metadata={"min": 1, "max": 100000})
+    transfer_episodes: int = field(default=100, metadata={"min": 0, "max": 100000})
+    methods: tuple[str, ...] = field(default=METHODS)
+    subgoal_spacing_m: float = field(default=1.0, metadata={"min": 0.1, "max": 20.0})
+    seed: int = field(default=0, metadata={"min": 0})
+    workers: int = field(default=0, metadata={"min": 0, "max": 256})
+    plot_episodes: int = field(default=4, metadata={"min": 0, "max": 64})
+    progress: bool = True
+
+    def __post_init__(self):
+        check_bounds(self)
+        for m in self.methods:
+            if m not in METHODS:
+                raise ValueError(f"EvalConfig.methods: unknown method {m!r} (choose from {', '.join(METHODS)})")
+        if not self.methods or len(set(self.methods)) != len(self.methods):
+            raise ValueError("EvalConfig.methods must name each method once, at least one")

@@ -1,0 +1,133 @@
+"""What stages 05 and 06 share: the fixed episodes, tau, the method list and one goal setting's run.
+
+Layout (SPEC section 6):
+    artifacts/<p>/eval/episodes_<family>.json          the fixed test episodes
+    artifacts/<p>/eval/planner_calibration.json        tau and how it was chosen
+    artifacts/<p>/eval/<goal>/<method>/{metrics.json, episodes.csv, episodes/<id>.npz}
+    artifacts/<p>/eval_transfer/final_position/<method>/...   zero-shot transfer family
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from socialwm import io
+from socialwm.config import to_dict
+from socialwm.eval.episodes import eval_sim_config, load_or_make_episode_set
+from socialwm.eval.runner import IMAGE_GOALS, MethodSpec, evaluate, file_digest
+
+TRANSFER_DIR = "eval_transfer"
+
+
+def thresholds(sim_cfg) -> dict:
+    ep = sim_cfg.episode
+    return dict(success_radius_m=ep.success_radius_m, collision_dist_m=ep.collision_dist_m,
+                personal_space_m=ep.personal_space_m, max_steps=ep.max_steps)
+
+
+def checkpoints(run) -> dict:
+    paths = {"wm_path": run.artifact("train_wm", "social_wm", "model.pt"),
+             "cvae_path": run.artifact("train_cvae", "model.pt")}
+    for what, path in paths.items():
+        if not path.is_file():
+            stage = "03 (make train_wm)" if what == "wm_path" else "04 (make train_cvae)"
+            raise FileNotFoundError(f"{path}: checkpoint missing; run stage {stage}")
+    return {k: str(v) for k, v in paths.items()}
+
+
+def planner_tau(run, log) -> dict:
+    """tau for the Social-WM planner: fixed in params, or calibrated on validation chunks (cached)."""
+    from socialwm.planner.calibrate import calibrate_tau
+    from socialwm.wm.data import open_split
+    from socialwm.wm.model import load_world_model
+
+    planner = run.params["planner"]
+    wm_path = checkpoints(run)["wm_path"]
+    key = {"wm": file_digest(wm_path), "planner": {k: v for k, v in to_dict(planner).items()
+                                                   if k in ("tau", "tau_rule", "tau_free_quantile", "calibration_chunks",
+                                                            "safety_metric")}}
+    path = run.artifacts_root / "eval" / "planner_calibration.json"
+    if path.exists():
+        cached = io.read_json(path, "planner calibration")
+        if cached.get("key") == key:
+            return cached
+    log.info("calibrating tau on validation chunks (%s)", planner.tau_rule if planner.tau is None else "fixed")
+    wm = load_world_model(wm_path)
+    val = open_split(run.artifact("collect"), run.artifact("encode_cache"), "val")
+    result = {**calibrate_tau(wm, val, planner), "key": key}
+    io.write_json(path, result)
+    return result
+
+
+def method_specs(run, methods, tau: float) -> list[MethodSpec]:
+    specs = []
+    for name in methods:
+        if name == "social_wm":
+            ck = checkpoints(run)
+            specs.append(MethodSpec("social_wm", dict(encoder_cfg=run.params["encoder"], planner_cfg=run.params["planner"],
+                                                       tau=tau, jpeg_quality=run.params["collect"].jpeg_quality, **ck)))
+        else:
+            specs.append(MethodSpec(name))
+    return specs
+
+
+def episodes_for(run, family: str) -> list[dict]:
+    ev = run.params["eval"]
+    n = ev.episodes if family == "home" else ev.transfer_episodes
+    return load_or_make_episode_set(run.artifacts_root / "eval" / f"episodes_{family}.json", run.params["sim"],
+                                    family, n, ev.seed)
+
+
+def run_goal(run, goal: str, family: str, methods: list[MethodSpec]) -> dict[str, dict]:
+    """Evaluate every method on one goal setting and family; returns {method: metrics}."""
+    from socialwm.report.eval import write_eval_report
+
+    ev, sim = run.params["eval"], run.params["sim"]
+    cfg = eval_sim_config(sim, family)
+    root = run.artifacts_root / ("eval" if family == "home" else TRANSFER_DIR) / goal
+    episodes = episodes_for(run, family)
+    results, dirs = {}, {}
+    for method in methods:
+        if goal in IMAGE_GOALS and method.name != "social_wm":
+            continue                      # the baselines follow the route; goal images change nothing for them
+        out = root / method.name
+        results[method.name] = evaluate(method, cfg, episodes, goal, out, ev.subgoal_spacing_m, ev.workers,
+                                        run.params["planner"].num_threads, ev.progress, thresholds(sim))
+        dirs[method.name] = out
+        m = results[method.name]
+        run.log.info("%s/%s/%s: SR %.3f SPL %.3f PSC %.3f H-Coll %.3f timeout %.3f latency %.1f ms", family, goal,
+                     method.name, m["SR"], m["SPL"], m["PSC"], m["H-Coll"], m["timeout"], m["latency_ms"]["median"] or 0)
+    settings = {"family / split": f"{family} / test", "episodes": len(episodes),
+                "max steps": sim.episode.max_steps, "subgoal spacing [m]": ev.subgoal_spacing_m,
+                "planner": f"K={run.params['planner'].candidates}, fallback {run.params['planner'].fallback}"}
+    name = f"eval_{goal}" if family == "home" else f"eval_transfer_{goal}"
+    write_eval_report(run.report_dir, goal, family, results, dirs, settings, ev.plot_episodes,
+                      sim.episode.collision_dist_m, name=name, differences=differences(run, len(episodes)))
+    return results
+
+
+def differences(run, n_episodes: int) -> list[str]:
+    """What a reader must know before comparing this run's table with the paper's."""
+    enc, planner, wm = run.params["encoder"], run.params["planner"], run.params["world_model"]
+    tau = planner_tau(run, run.log)
+    return [
+        "Simulator: our 2D crowd world (pymunk physics, ORCA pedestrians, ray-cast egocentric RGB, procedural "
+        "floorplans); the paper uses Habitat 3.0 with Social-HM3D / Social-MP3D scans and humanoid avatars.",
+        f"Encoder: frozen {enc.name} at {enc.image_size} px (the paper: DINOv2 ViT-S/14 at 224 px); world model "
+        f"M={wm.tokens} x D={wm.dim}, {wm.layers} layers, T={wm.history_len}, H={wm.horizon_len} "
+        "(the paper: D=384, 6 layers, T=H=8).",
+        f"{n_episodes} fixed test episodes; every rate carries its 95% bootstrap interval.",
+        "A* and ORCA follow the geodesic route on the map. ORCA also reads every pedestrian's exact position and "
+        "velocity, and our pedestrians are ORCA agents that avoid the robot too, so our ORCA is far stronger than "
+        "the paper's (whose humanoids do not reciprocate).",
+        f"Social-WM sees only its camera, its pose and the goal. Planner: K={planner.candidates} CVAE chunks "
+        f"(prior temperature {planner.proposal_temperature}), c_safe residual '{planner.safety_metric}'"
+        + (" (the paper's plain xy norm)" if planner.safety_metric == "xy" else
+           " (each axis scaled by the ID head's predicted std; the paper uses the plain xy norm)")
+        + f", tau = {tau['tau']:.3f} ({tau['rule']}), fallback '{planner.fallback}'.",
+    ]
+
+
+def summary(results: dict) -> dict:
+    """{goal: {method: the headline rates}} for the stage's summary file."""
+    return {goal: {m: {k: r[k] for k in ("episodes", "SR", "SPL", "PSC", "H-Coll", "timeout")} | {
+        "latency_ms": r["latency_ms"]["median"]} for m, r in per.items()} for goal, per in results.items()}

@@ -1,0 +1,41 @@
+"""The pipeline's params schema in one table: which dataclass validates each params.yaml section,
+and which sections each stage's staleness stamp covers.
+
+Kept apart from `socialwm.config` and `socialwm.pipeline` (which every stage's Makefile rule
+depends on) so that registering a new section or stage does not make every earlier stage stale.
+"""
+from __future__ import annotations
+
+# Stage name -> the params sections whose change makes it stale. Code and input artifacts
+# are tracked by the Makefile; this is only the params half of the staleness rule.
+STAGE_SECTIONS: dict[str, tuple[str, ...]] = {
+    "collect": ("sim", "collect"),
+    "encode_cache": ("encoder", "encode_cache"),
+    "train_wm": ("world_model", "train_wm"),
+    "train_cvae": ("world_model", "cvae", "train_cvae"),
+    "eval_position": ("sim", "encoder", "planner", "eval"),
+    "eval_image_subgoal": ("sim", "encoder", "planner", "eval"),
+}
+
+
+def section_types() -> dict[str, type]:
+    """Section name -> dataclass. Imported lazily so `socialwm.config` stays light."""
+    from socialwm.collect import CollectConfig
+    from socialwm.cvae.config import CVAEConfig, TrainCVAEConfig
+    from socialwm.encoders.config import EncodeCacheConfig, EncoderConfig
+    from socialwm.eval.config import EvalConfig, PlannerConfig
+    from socialwm.sim.config import SimConfig
+    from socialwm.wm.config import TrainWMConfig, WorldModelConfig
+
+    return {
+        "sim": SimConfig,
+        "collect": CollectConfig,
+        "encoder": EncoderConfig,
+        "encode_cache": EncodeCacheConfig,
+        "world_model": WorldModelConfig,
+        "train_wm": TrainWMConfig,
+        "cvae": CVAEConfig,
+        "train_cvae": TrainCVAEConfig,
+        "planner": PlannerConfig,
+        "eval": EvalConfig,
+    }

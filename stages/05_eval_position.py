@@ -1,0 +1,43 @@
+"""Stage 05: closed-loop evaluation with position goals (paper Table "main results", "goal settings").
+
+Reads:  params.yaml sections `sim`, `encoder`, `planner`, `eval` (and `collect.jpeg_quality`);
+        artifacts/<profile>/train_wm/social_wm/model.pt, artifacts/<profile>/train_cvae/model.pt,
+        the val split of collect + encode_cache (to calibrate tau).
+Writes: artifacts/<profile>/eval/{final_position,position_subgoal}/<method>/{metrics.json, episodes.csv, episodes/},
+        artifacts/<profile>/eval_transfer/final_position/<method>/... (zero-shot transfer family),
+        artifacts/<profile>/eval_position/summary.json, reports/<profile>/eval_<goal>.md (+ figures).
+`--goal G` evaluates one goal setting only (what `make eval GOAL=G` runs).
+"""
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from socialwm import io, pipeline  # noqa: E402
+from socialwm.eval import experiment  # noqa: E402
+
+GOALS = ("final_position", "position_subgoal")
+
+
+def main():  # guarded: the evaluation's worker processes (spawn) import this file
+    with pipeline.stage("eval_position", add_args=lambda p: p.add_argument("--goal", choices=GOALS)) as run:
+        ev = run.params["eval"]
+        tau = experiment.planner_tau(run, run.log)
+        run.log.info("tau = %.4f (%s; chunk AUROC %s)", tau["tau"], tau["rule"], tau.get("auroc_chunks"))
+        methods = experiment.method_specs(run, ev.methods, tau["tau"])
+        goals = [run.extra_args.goal] if run.extra_args.goal else list(GOALS)
+        results = {goal: experiment.run_goal(run, goal, "home", methods) for goal in goals}
+        if ev.transfer_episodes and not run.extra_args.goal:
+            results["transfer/final_position"] = experiment.run_goal(run, "final_position", "transfer", methods)
+        path = run.out_dir / "summary.json"
+        previous = io.read_json(path, "stage summary") if path.exists() else {}
+        io.write_json(path, {"tau": tau["tau"], "results": {**previous.get("results", {}), **experiment.summary(results)}})
+        social = results.get("final_position", {}).get("social_wm")
+        astar = results.get("final_position", {}).get("astar")
+        if social and astar:
+            run.summary(social_wm_sr=social["SR"], social_wm_hcoll=social["H-Coll"], astar_sr=astar["SR"],
+                        astar_hcoll=astar["H-Coll"], latency_ms=social["latency_ms"]["median"])
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,129 @@
+"""The propose-imagine-evaluate-select planner on constructed cases (paper section 3.6)."""
+import numpy as np
+import pytest
+import torch
+
+from socialwm.eval.policy import EpisodeContext
+from socialwm.kinematics import integrate_chunk
+from socialwm.planner.select import choose, image_cost, position_cost
+from socialwm.planner.social_wm import SocialWMPolicy
+
+H, M, D = 4, 1, 3
+PED_CAP_M = 0.06        # the constructed pedestrian lets the robot advance at most this per step
+
+
+class LineWorld:
+    """A fake world model on a line: latent[0] = distance travelled; a pedestrian ahead caps the
+    realized forward motion at PED_CAP_M per step, and the 'inverse dynamics' reads the motion back."""
+
+    class cfg:
+        history_len = 2
+
+    def __init__(self):
+        self.predictor = torch.nn.Module()
+        self.predictor.head = torch.nn.Linear(1, 1)
+
+    def eval(self):
+        return self
+
+    def encode(self, tokens):
+        return torch.zeros(tokens.shape[0], M, D)
+
+    def rollout(self, z_ctx, a_ctx, a_future):
+        realized = a_future[..., 0].clamp(max=PED_CAP_M)
+        z = torch.zeros(a_future.shape[0], a_future.shape[1], M, D)
+        z[..., 0, 0] = z_ctx[:, -1:, 0, 0] + torch.cumsum(realized, dim=1)
+        return z
+
+    def residual(self, a, z_t, z_next):
+        motion = (z_next - z_t)[..., 0, 0]
+        return (a[..., 0] - motion).abs() / 0.175      # normalised units: fwd half-range 0.175 m
+
+
+class FakeEncoder:
+    def preprocess(self, frames):
+        return torch.zeros(len(frames), 3, 8, 8)
+
+    def __call__(self, x):
+        return torch.zeros(x.shape[0], M, 5)
+
+
+class FixedProposer:
+    def __init__(self, chunks):
+        self.chunks = torch.as_tensor(chunks, dtype=torch.float32)
+
+    def propose(self, z_hist, a_hist, k):
+        return self.chunks[:k]
+
+
+def chunk(fwd):
+    return np.tile([fwd, 0.0, 0.0], (H, 1))
+
+
+def policy(chunks, tau, fallback="wait"):
+    p = SocialWMPolicy(LineWorld(), FakeEncoder(), FixedProposer(np.stack(chunks)), len(chunks), tau,
+                       fallback=fallback, jpeg_quality=None)
+    p.reset(EpisodeContext(spec={}, goal_setting="final_position", goal_xy=np.array([5.0, 0.0]), route=np.zeros((2, 2))))
+    return p
+
+
+OBS = {"rgb": np.zeros((8, 8, 3), np.uint8), "pose": np.zeros(3, np.float32)}
+
+
+def test_planner_takes_the_admissible_candidate_over_a_faster_one_the_residual_rejects():
+    fast, slow = chunk(0.25), chunk(0.05)
+    p = policy([fast, slow], tau=0.2)
+    plan = p.plan(OBS)
+    assert plan["cost"][0] < plan["cost"][1]                      # the fast one makes more nominal progress
+    assert plan["c_safe"][0] > 0.2 > plan["c_safe"][1]             # but the imagined future says it is blocked
+    np.testing.assert_allclose(p.act(OBS, {}), slow[0], atol=1e-6)
+
+
+def test_without_safety_evaluation_the_planner_takes_the_fastest():
+    fast, slow = chunk(0.25), chunk(0.05)
+    np.testing.assert_allclose(policy([fast, slow], tau=None).act(OBS, {}), fast[0], atol=1e-6)
+
+
+def test_no_admissible_candidate_falls_back_to_waiting_or_the_least_blocked():
+    faster, fast = chunk(0.25), chunk(0.15)
+    waiting = policy([faster, fast], tau=0.1)
+    np.testing.assert_array_equal(waiting.act(OBS, {}), np.zeros(3))
+    assert waiting.episode_log()["fallback"].tolist() == [True]
+    least = policy([faster, fast], tau=0.1, fallback="min_residual")
+    np.testing.assert_allclose(least.act(OBS, {}), fast[0], atol=1e-6)
+
+
+def test_kinematic_integration_turns_after_translating():
+    chunks = torch.tensor([[[0.2, 0.0, np.pi / 2], [0.2, 0.0, 0.0]]])
+    poses = integrate_chunk(chunks, torch.tensor([1.0, 1.0, 0.0]))
+    np.testing.assert_allclose(poses[0, 1].numpy(), [1.2, 1.0, np.pi / 2], atol=1e-6)
+    np.testing.assert_allclose(poses[0, 2].numpy(), [1.2, 1.2, np.pi / 2], atol=1e-6)
+
+
+def test_position_cost_is_the_closest_approach_along_the_chunk():
+    past = torch.tensor([[[0.25, 0, 0]] * 4])                      # overshoots a goal 0.5 m ahead
+    assert position_cost(np.zeros(3), past, [0.5, 0.0]).item() == pytest.approx(0.0, abs=1e-6)
+
+
+def test_image_cost_prefers_the_candidate_whose_future_looks_like_the_goal():
+    goal = torch.randn(M, D)
+    z_future = torch.stack([torch.randn(H, M, D), goal.expand(H, M, D) + 0.01 * torch.randn(H, M, D)])
+    assert int(torch.argmin(image_cost(z_future, goal))) == 1
+
+
+def test_choose_rejects_unknown_fallback():
+    with pytest.raises(ValueError, match="fallback"):
+        choose(torch.tensor([1.0]), torch.tensor([0.0]), 0.5, fallback="panic")
+
+
+def test_tau_calibration_separates_blocked_from_free_chunks():
+    from socialwm.planner.calibrate import pick_tau
+
+    rng = np.random.default_rng(0)
+    free, blocked = rng.normal(0.2, 0.05, 500), rng.normal(0.8, 0.05, 100)
+    c_safe, labels = np.concatenate([free, blocked]), np.r_[np.zeros(500, bool), np.ones(100, bool)]
+    youden = pick_tau(c_safe, labels, "youden")
+    assert free.max() < youden["tau"] <= blocked.min() and youden["auroc_chunks"] == 1.0
+    assert youden["reject_free"] == 0.0 and youden["reject_blocked"] == 1.0
+    q = pick_tau(c_safe, labels, "free_quantile", 0.9)
+    assert q["tau"] == pytest.approx(np.quantile(free, 0.9)) and q["reject_free"] == pytest.approx(0.1, abs=0.01)
