@@ -41,13 +41,14 @@ EVAL_SRC  := $(wildcard socialwm/eval/*.py) $(wildcard socialwm/planner/*.py) so
 GOALS     := final_position position_subgoal final_image image_subgoal
 
 .PHONY: all test test-unit test-chain bench clean distclean venv help stamps collect encode_cache train_wm \
-        train_cvae eval_position eval_image_subgoal eval FORCE
+        train_cvae eval_position eval_image_subgoal eval bench-planner FORCE
 .DEFAULT_GOAL := help
 
 help:
 	@echo "make all [PROFILE=test|default|paper]   run every stage that is out of date"
 	@echo "make test                                unit tests and the test-profile chain (2 cores, minutes)"
 	@echo "make bench                               benchmarks -> reports/\$$PROFILE/bench.md"
+	@echo "make bench-planner                       planning-step latency only -> reports/\$$PROFILE/bench_planner.md"
 	@echo "make collect | encode_cache | train_wm | train_cvae | eval_position | eval_image_subgoal"
 	@echo "                                         one stage and its inputs"
 	@echo "make eval GOAL=<$(GOALS)>"
@@ -120,6 +121,9 @@ test: $(VENV_OK)
 
 bench: $(VENV_OK)
 	$(PY) -m socialwm.bench $(STAGE_ARGS)
+
+bench-planner: $(VENV_OK)
+	$(PY) -m socialwm.bench $(STAGE_ARGS) --planner-only
 
 clean:
 	rm -rf $(A)

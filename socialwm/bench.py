@@ -132,6 +132,16 @@ def bench_planner(params, artifacts_root: Path, steps: int, repeats: int) -> dic
     return {"rows": rows, "goal_ms": PAPER_PLANNING_MS}
 
 
+def planner_section(planner: dict) -> list[str]:
+    r0 = planner["rows"][0]
+    return [f"## Social-WM planning step (K={r0['candidates']}, H={r0['horizon']}, encoding included)", "",
+            "Closed loop on the first fixed test episodes, `final_position`, timing `policy.act` "
+            f"(median of {r0['runs']} runs of {r0['steps']} steps; the p95 pools every step).", "",
+            md_table(["torch threads", "median [ms]", "p95 [ms]", "of which encoding [ms]", "goal [ms]"],
+                     [[r["threads"], round(r["median_ms"], 1), round(r["p95_ms"], 1), round(r["encode_ms"], 1),
+                       f"{planner['goal_ms']} (paper, A5000 GPU)"] for r in planner["rows"]]), ""]
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description="Social-WM benchmarks")
     parser.add_argument("--profile", default="default")
@@ -141,10 +151,23 @@ def main(argv=None):
     parser.add_argument("--steps", type=int, default=1500)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--quick", action="store_true", help="few steps (smoke test of the benchmark itself)")
+    parser.add_argument("--planner-only", action="store_true",
+                        help="only the planning-step latency -> reports/<profile>/bench_planner.{md,json}")
     args = parser.parse_args(argv)
     if args.quick:
         args.steps, args.repeats = 60, 1
     params = load_params(args.params, args.profile)
+    if args.planner_only:
+        planner = bench_planner(params, Path(args.artifacts) / args.profile, 40 if args.quick else 200, args.repeats)
+        if planner is None:
+            raise SystemExit("error: no trained checkpoints; run stages 03 and 04 first (make train_cvae)")
+        lines = [f"# Planning-step latency (profile `{args.profile}`)", "", f"Machine: {machine_description()}.", ""]
+        lines += planner_section(planner)
+        out = Path(args.reports) / args.profile / "bench_planner.md"
+        io.write_text(out, "\n".join(lines))
+        io.write_json(out.with_suffix(".json"), dict(planner=planner, machine=machine_description()))
+        print("\n".join(lines))
+        return
     sim_cfg, collect_cfg = params["sim"], params["collect"]
     default_size = sim_cfg.camera.width
     sizes = sorted({default_size, 128, 224})
@@ -189,13 +212,7 @@ def main(argv=None):
     planner = bench_planner(params, Path(args.artifacts) / args.profile, 40 if args.quick else 200,
                             args.repeats)
     if planner:
-        r0 = planner["rows"][0]
-        lines += [f"## Social-WM planning step (K={r0['candidates']}, H={r0['horizon']}, encoding included)", "",
-                  "Closed loop on the first fixed test episodes, `final_position`, timing `policy.act` "
-                  f"(median of {r0['runs']} runs of {r0['steps']} steps; the p95 pools every step).", "",
-                  md_table(["torch threads", "median [ms]", "p95 [ms]", "of which encoding [ms]", "goal [ms]"],
-                           [[r["threads"], round(r["median_ms"], 1), round(r["p95_ms"], 1), round(r["encode_ms"], 1),
-                             f"{planner['goal_ms']} (paper, A5000 GPU)"] for r in planner["rows"]]), ""]
+        lines += planner_section(planner)
     else:
         lines += ["## Social-WM planning step", "", "Skipped: run stages 03 and 04 first (make train_cvae).", ""]
     out = Path(args.reports) / args.profile / "bench.md"
