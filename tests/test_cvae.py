@@ -11,7 +11,8 @@ import torch
 
 from socialwm.cvae.config import CVAEConfig, TrainCVAEConfig
 from socialwm.cvae.data import Contexts
-from socialwm.cvae.model import CVAE, integrate_chunk, load_cvae
+from socialwm.cvae.model import CVAE, load_cvae
+from socialwm.kinematics import integrate_chunk
 from socialwm.cvae.train import train_cvae
 from socialwm.wm.config import WorldModelConfig
 from socialwm.wm.data import open_split

@@ -34,7 +34,6 @@ from torch import nn
 from socialwm import io
 from socialwm.cvae.config import CVAEConfig
 from socialwm.errors import ArtifactError
-from socialwm.kinematics import integrate_chunk  # noqa: F401  (re-exported: part of the CVAE package API)
 from socialwm.wm.model import DEFAULT_ACTION_HIGH, DEFAULT_ACTION_LOW, ActionNormalizer
 
 CHECKPOINT_FORMAT = 1

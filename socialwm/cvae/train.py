@@ -26,7 +26,8 @@ from tqdm import tqdm
 from socialwm import io
 from socialwm.cvae.config import CVAEConfig, TrainCVAEConfig
 from socialwm.cvae.data import Contexts
-from socialwm.cvae.model import CVAE, CheckpointError, integrate_chunk
+from socialwm.cvae.model import CVAE, CheckpointError
+from socialwm.kinematics import integrate_chunk
 from socialwm.wm.data import cache_shape, open_split
 from socialwm.wm.model import WorldModel, load_world_model
 from socialwm.wm.train import _seed, lr_factor

@@ -8,8 +8,6 @@ Layout (SPEC section 6):
 """
 from __future__ import annotations
 
-from pathlib import Path
-
 from socialwm import io
 from socialwm.config import to_dict
 from socialwm.eval.episodes import eval_sim_config, load_or_make_episode_set

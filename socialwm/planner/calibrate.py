@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from socialwm.planner.select import transition_residual
+from socialwm.planner.select import safety_cost
 from socialwm.wm.data import Windows
 
 
@@ -38,9 +38,7 @@ def chunk_safety_costs(wm, val_shards, max_chunks: int = 0, batch_size: int = 25
         z = wm.encode(b["tokens"][:, :t])                                   # (B, T, M, D)
         a_ctx, chunk = b["nominal"][:, :t - 1], b["nominal"][:, t - 1:t - 1 + h]
         z_future = wm.rollout(z, a_ctx, chunk)
-        z_now = z[:, -1]
-        z_prev = torch.cat([z_now[:, None], z_future[:, :-1]], dim=1)
-        costs.append(transition_residual(wm, chunk, z_prev, z_future, metric).mean(dim=1).float().cpu().numpy())
+        costs.append(safety_cost(wm, z[:, -1], chunk, z_future, metric).float().cpu().numpy())
         labels.append(b["blocked"][:, t - 1:t - 1 + h].any(dim=1).cpu().numpy())
     return np.concatenate(costs), np.concatenate(labels)
 

@@ -46,10 +46,10 @@ def transition_residual(wm, a: torch.Tensor, z_t: torch.Tensor, z_next: torch.Te
 def safety_cost(wm, z_now: torch.Tensor, chunks: torch.Tensor, z_future: torch.Tensor, metric: str = "xy") -> torch.Tensor:
     """c_safe (K,) (eq. 7): mean over the H imagined transitions of the residual (`transition_residual`).
 
-    z_now (M, D) the current latent, chunks (K, H, 3) nominal actions (physical units), z_future
-    (K, H, M, D) the imagined latents after each action."""
+    z_now (M, D) the current latent (or (K, M, D), one per chunk), chunks (K, H, 3) nominal actions
+    (physical units), z_future (K, H, M, D) the imagined latents after each action."""
     k = chunks.shape[0]
-    z_prev = torch.cat([z_now.expand(k, 1, *z_now.shape), z_future[:, :-1]], dim=1)
+    z_prev = torch.cat([z_now.expand(k, *z_now.shape[-2:])[:, None], z_future[:, :-1]], dim=1)
     return transition_residual(wm, chunks, z_prev, z_future, metric).mean(dim=1)
 
 

@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 
 from socialwm import io
-from socialwm.cvae.model import integrate_chunk
+from socialwm.kinematics import integrate_chunk
 from socialwm.report.figures import md_table, plt, save_figure
 
 CURVES = (("l1", "reconstruction L1 per element (normalised)"), ("kl", "KL(q || p) [nats / chunk]"),
