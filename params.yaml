@@ -153,6 +153,7 @@ planner:                   # propose-imagine-evaluate-select (paper section 3.6)
   proposal_temperature: 1.0 # CVAE prior sampled as N(0, t^2 I); > 1 widens the candidates
   proposal_include_mean: true # candidate 0 = the prior's mode
   jpeg_roundtrip: true     # observations pass the collection's JPEG codec, as the cached frames did
+  position_distance: euclidean # position goals' cost: euclidean (paper eq. 9) | geodesic (on the scene map, as A* plans)
   num_threads: 1           # torch threads per evaluation worker
   device: cpu
 
@@ -198,7 +199,9 @@ profiles:
     # the behaviour data's chunks hold one intent for 3-10 steps, so given the history the CVAE's
     # prior is peaked on "continue"; a warmer prior gives the planner real alternatives
     # xy_whitened: chunk-level AUROC of c_safe on validation 0.83 against 0.79 for the paper's plain xy norm
-    planner: {proposal_temperature: 2.0, safety_metric: xy_whitened}
+    # geodesic: our floorplans put walls between start and goal, where the paper's straight-line cost
+    # stalls the 1 m chunks in a dead end (final_position: 36% timeouts with euclidean)
+    planner: {proposal_temperature: 2.0, safety_metric: xy_whitened, position_distance: geodesic}
     eval: {transfer_episodes: 50}
   paper:
     sim:

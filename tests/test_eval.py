@@ -54,3 +54,18 @@ def test_a_rerun_keeps_current_logs_and_replays_changed_ones(episodes, tmp_path)
     assert first.stat().st_mtime_ns == stamp                          # kept
     evaluate(MethodSpec("astar"), sim, eps[:2], "position_subgoal", tmp_path, workers=1, progress=False)
     assert first.stat().st_mtime_ns != stamp                          # another run: replayed
+
+
+def test_a_position_only_planner_knob_leaves_the_image_goal_runs_alone():
+    import dataclasses
+
+    from socialwm.eval.config import PlannerConfig
+    from socialwm.eval.runner import run_hash
+
+    sim = load_params("params.yaml", "test")["sim"]
+    a, b = PlannerConfig(), PlannerConfig(position_distance="geodesic")
+    spec = lambda p: MethodSpec("social_wm", {"planner_cfg": p})   # noqa: E731
+    assert run_hash(spec(a), sim, "image_subgoal", 1.0) == run_hash(spec(b), sim, "image_subgoal", 1.0)
+    assert run_hash(spec(a), sim, "final_position", 1.0) != run_hash(spec(b), sim, "final_position", 1.0)
+    c = dataclasses.replace(a, candidates=5)                         # a knob of every goal setting
+    assert run_hash(spec(a), sim, "image_subgoal", 1.0) != run_hash(spec(c), sim, "image_subgoal", 1.0)

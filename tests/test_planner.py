@@ -105,6 +105,29 @@ def test_position_cost_is_the_closest_approach_along_the_chunk():
     assert position_cost(np.zeros(3), past, [0.5, 0.0]).item() == pytest.approx(0.0, abs=1e-6)
 
 
+def test_geodesic_position_cost_prefers_the_door_over_the_wall():
+    """Goal straight behind a wall with a door up at y ~ 5: the Euclidean cost picks the chunk
+    that presses into the wall, the geodesic one the chunk that heads for the door."""
+    from socialwm.sim import geodesic as G
+    from socialwm.sim.floorplan import boxes_to_segments
+
+    t = 0.1
+    boxes = [(-t, -t, 8 + t, 0, 0, (200, 200, 200)), (-t, 6, 8 + t, 6 + t, 0, (200, 200, 200)),
+             (-t, 0, 0, 6, 0, (200, 200, 200)), (8, 0, 8 + t, 6, 0, (200, 200, 200)),
+             (3.95, 0, 4.05, 4.5, 0, (1, 1, 1)), (3.95, 5.5, 4.05, 6, 0, (1, 1, 1))]
+    walls, _, _, polygons = boxes_to_segments(boxes)
+    grid = G.build_grid(walls, polygons, (-t, -t, 8 + t, 6 + t), 0.25, 0.1)
+    goal = np.array([5.0, 2.0])
+    field = G.distance_field(grid, goal)
+    pose = np.array([3.0, 2.0, 0.0])
+    chunks = torch.tensor([[[0.25, 0.0, 0.0]] * 4,                 # east, into the wall
+                           [[0.0, 0.0, np.pi / 2]] + [[0.25, 0.0, 0.0]] * 3])   # turn north, go
+    assert int(torch.argmin(position_cost(pose, chunks, goal))) == 0
+    geo = position_cost(pose, chunks, goal, field)
+    assert int(torch.argmin(geo)) == 1
+    assert float(geo.min()) > 3.0                                   # around through the door, not 2 m
+
+
 def test_image_cost_prefers_the_candidate_whose_future_looks_like_the_goal():
     goal = torch.randn(M, D)
     z_future = torch.stack([torch.randn(H, M, D), goal.expand(H, M, D) + 0.01 * torch.randn(H, M, D)])

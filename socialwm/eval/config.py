@@ -11,6 +11,8 @@ from socialwm.encoders.config import check_bounds
 
 METHODS = ("social_wm", "astar", "orca")
 TAU_RULES = ("youden", "free_quantile")
+POSITION_DISTANCES = ("euclidean", "geodesic")
+POSITION_GOALS = ("final_position", "position_subgoal")
 
 
 @dataclass(frozen=True)
@@ -32,6 +34,12 @@ class PlannerConfig:
     plain prior); proposal_include_mean: candidate 0 is the prior's mode (the likeliest chunk).
     jpeg_roundtrip: JPEG-compress each observation at the collection's quality before encoding,
     so that the encoder sees what it saw when the cache was built.
+    position_distance: the distance inside the position goals' cost (eq. 9): 'euclidean' (the
+    paper's ||x - p_g||) or 'geodesic' (shortest-path distance on the scene's occupancy map, the
+    map A* and ORCA plan on; it knows walls, not humans).
+
+    A field whose metadata names `goals` only affects those goal settings: it is left out of the
+    identity of the other settings' evaluation runs (`socialwm.eval.runner.run_hash`).
     """
 
     candidates: int = field(default=8, metadata={"min": 1, "max": 4096})
@@ -44,6 +52,8 @@ class PlannerConfig:
     proposal_temperature: float = field(default=1.0, metadata={"min": 0.0, "max": 10.0})
     proposal_include_mean: bool = True
     jpeg_roundtrip: bool = True
+    position_distance: str = field(default="euclidean", metadata={"choices": list(POSITION_DISTANCES),
+                                                                  "goals": POSITION_GOALS})
     num_threads: int = field(default=1, metadata={"min": 0, "max": 256})
     device: str = field(default="cpu", metadata={"choices": ["auto", "cpu", "cuda"]})
 

@@ -96,7 +96,9 @@ def run_goal(run, goal: str, family: str, methods: list[MethodSpec]) -> dict[str
                      method.name, m["SR"], m["SPL"], m["PSC"], m["H-Coll"], m["timeout"], m["latency_ms"]["median"] or 0)
     settings = {"family / split": f"{family} / test", "episodes": len(episodes),
                 "max steps": sim.episode.max_steps, "subgoal spacing [m]": ev.subgoal_spacing_m,
-                "planner": f"K={run.params['planner'].candidates}, fallback {run.params['planner'].fallback}"}
+                "planner": f"K={run.params['planner'].candidates}, fallback {run.params['planner'].fallback}"
+                           + (f", {run.params['planner'].position_distance} position cost" if goal not in IMAGE_GOALS
+                              else "")}
     name = f"eval_{goal}" if family == "home" else f"eval_transfer_{goal}"
     write_eval_report(run.report_dir, goal, family, results, dirs, settings, ev.plot_episodes,
                       sim.episode.collision_dist_m, name=name, differences=differences(run, len(episodes)))
@@ -122,6 +124,11 @@ def differences(run, n_episodes: int) -> list[str]:
         + (" (the paper's plain xy norm)" if planner.safety_metric == "xy" else
            " (each axis scaled by the ID head's predicted std; the paper uses the plain xy norm)")
         + f", tau = {tau['tau']:.3f} ({tau['rule']}), fallback '{planner.fallback}'.",
+        "Position goals' cost: " + ("the Euclidean distance to the (sub)goal, as the paper's eq. 9."
+                                    if planner.position_distance == "euclidean" else
+                                    "the geodesic distance to the (sub)goal on the scene's map (the map A* and ORCA "
+                                    "plan on; walls only, no humans), where the paper's eq. 9 uses the Euclidean "
+                                    "distance."),
     ]
 
 

@@ -24,7 +24,10 @@ class EpisodeContext:
     goal_setting: one of GOALS; goal_xy: (2,) final goal [m]; route: (P, 2) reference route
     waypoints from start to goal [m] (the geodesic shortest path); memory: the topological memory
     along the route (socialwm.eval.topomap.TopologicalMemory), None when the goal setting needs none;
-    goal_images: {"final": (H, W, 3) uint8, "nodes": (N, H, W, 3) uint8} for image goals, else {}.
+    goal_images: {"final": (H, W, 3) uint8, "nodes": (N, H, W, 3) uint8} for image goals, else {};
+    nav_grid: the scene's occupancy graph for the robot's radius (socialwm.sim.geodesic.NavGrid) and
+    goal_field: its geodesic distance field to the goal (Field): the map knowledge that A* and ORCA
+    plan on, for methods that use the map (none of it says where humans are).
     """
 
     spec: dict
@@ -33,6 +36,8 @@ class EpisodeContext:
     route: np.ndarray
     memory: Any = None
     goal_images: dict = field(default_factory=dict)
+    nav_grid: Any = None
+    goal_field: Any = None
 
 
 class Policy(Protocol):

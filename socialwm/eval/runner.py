@@ -67,7 +67,8 @@ def run_hash(method: MethodSpec, sim_cfg, goal_setting: str, spacing_m: float) -
 
     def norm(v):
         if dataclasses.is_dataclass(v):
-            return to_dict(v)
+            scope = {f.name: f.metadata.get("goals", GOALS) for f in dataclasses.fields(v)}
+            return {k: x for k, x in to_dict(v).items() if goal_setting in scope[k]}
         if isinstance(v, (str, Path)) and str(v).endswith((".pt", ".pth")):
             return file_digest(v)
         return v
@@ -81,6 +82,7 @@ def run_hash(method: MethodSpec, sim_cfg, goal_setting: str, spacing_m: float) -
 def episode_context(env, info: dict, spec: dict, goal_setting: str, spacing_m: float) -> EpisodeContext:
     """The goal, the reference route, the topological memory and the goal images of an episode."""
     from socialwm.eval.topomap import TopologicalMemory, render_goal_image, render_node_images
+    from socialwm.sim.geodesic import get_grid
 
     route = np.asarray(info["route"], np.float64)
     nodes = TopologicalMemory.from_route(route, spacing_m)
@@ -91,8 +93,10 @@ def episode_context(env, info: dict, spec: dict, goal_setting: str, spacing_m: f
         images["final"] = render_goal_image(nodes, scene, cam, scene.family)
         if memory is not None:
             images["nodes"] = render_node_images(memory, scene, cam, scene.family)
+    core = env.unwrapped.core
+    grid = get_grid(core.scene, core.cfg.robot.radius_m, core.cfg.grid_res_m)
     return EpisodeContext(spec=spec, goal_setting=goal_setting, goal_xy=np.asarray(info["goal"], np.float64),
-                          route=route, memory=memory, goal_images=images)
+                          route=route, memory=memory, goal_images=images, nav_grid=grid, goal_field=core.field)
 
 
 def run_episode(env, policy, spec: dict, goal_setting: str, spacing_m: float) -> dict:

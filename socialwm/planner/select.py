@@ -10,12 +10,19 @@ import torch.nn.functional as F
 from socialwm.kinematics import integrate_chunk
 
 
-def position_cost(pose, chunks: torch.Tensor, goal_xy) -> torch.Tensor:
-    """(K,): min over the chunk's steps of the distance [m] from the integrated pose to the goal (eq. 9)."""
-    goal = torch.as_tensor(goal_xy, dtype=chunks.dtype, device=chunks.device)
+def position_cost(pose, chunks: torch.Tensor, goal_xy, field=None) -> torch.Tensor:
+    """(K,): min over the chunk's steps of the distance [m] from the integrated pose to the goal (eq. 9).
+
+    field None: the Euclidean distance (the paper's); else a geodesic distance field to the goal
+    (`socialwm.sim.geodesic.Field`), looked up at each integrated position."""
     start = torch.as_tensor(pose, dtype=chunks.dtype, device=chunks.device)
     xy = integrate_chunk(chunks, start)[..., 1:, :2]
-    return (xy - goal).norm(dim=-1).min(dim=1).values
+    if field is None:
+        goal = torch.as_tensor(goal_xy, dtype=chunks.dtype, device=chunks.device)
+        return (xy - goal).norm(dim=-1).min(dim=1).values
+    points = xy.reshape(-1, 2).double().cpu().numpy()
+    dist = torch.tensor([field.distance(p) for p in points], dtype=chunks.dtype, device=chunks.device)
+    return dist.reshape(xy.shape[:-1]).min(dim=1).values
 
 
 def image_cost(z_future: torch.Tensor, z_goal: torch.Tensor) -> torch.Tensor:

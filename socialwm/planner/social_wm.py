@@ -7,7 +7,8 @@ imagined transitions) decides admissibility (c_safe < tau); the admissible candi
 lowest task cost is chosen and its first action executed. Goal settings:
 
 - final_position / position_subgoal: cost = min over the chunk of the distance from the
-  kinematically integrated pose (odometry: obs["pose"]) to the goal / to the next memory node;
+  kinematically integrated pose (odometry: obs["pose"]) to the goal / to the next memory node,
+  Euclidean (the paper's) or geodesic on the scene map (`position_distance`);
 - final_image / image_subgoal: cost = -max cosine similarity of the imagined latents to the goal
   image's latent / to the next node image's latent (the node by the robot's position).
 
@@ -46,9 +47,12 @@ class SocialWMPolicy:
     needs_rgb = True
 
     def __init__(self, wm, encoder, proposer, candidates: int, tau: float | None, fallback: str = "wait",
-                 jpeg_quality: int | None = 95, name: str = "social_wm", safety_metric: str = "xy"):
+                 jpeg_quality: int | None = 95, name: str = "social_wm", safety_metric: str = "xy",
+                 position_distance: str = "euclidean"):
+        if position_distance not in ("euclidean", "geodesic"):
+            raise ValueError(f"position_distance must be 'euclidean' or 'geodesic', got {position_distance!r}")
         self.wm, self.encoder, self.proposer = wm.eval(), encoder, proposer
-        self.safety_metric = safety_metric
+        self.safety_metric, self.position_distance = safety_metric, position_distance
         self.k, self.tau, self.fallback, self.name = candidates, tau, fallback, name
         self.jpeg_quality = jpeg_quality
         self.history_len = wm.cfg.history_len
@@ -79,6 +83,7 @@ class SocialWMPolicy:
             self.z_goal_final = self.encode_images(ctx.goal_images["final"][None])[0]
         if "nodes" in ctx.goal_images:
             self.z_nodes = self.encode_images(ctx.goal_images["nodes"])
+        self._fields = {}                      # geodesic distance fields by target (-1 = the goal)
         self._log = {k: [] for k in ("c_safe_selected", "n_admissible", "fallback", "subgoal_index")}
         self.last_plan = None
 
@@ -92,11 +97,24 @@ class SocialWMPolicy:
         if goal in ("position_subgoal", "image_subgoal"):
             node, node_xy = ctx.memory.subgoal(pose[:2])
         if goal == "final_position":
-            return position_cost(pose, chunks, ctx.goal_xy), node
+            return position_cost(pose, chunks, ctx.goal_xy, self._field(-1, ctx.goal_xy)), node
         if goal == "position_subgoal":
-            return position_cost(pose, chunks, node_xy), node
+            return position_cost(pose, chunks, node_xy, self._field(node, node_xy)), node
         z_goal = self.z_goal_final if goal == "final_image" else self.z_nodes[node]
         return image_cost(z_future, z_goal), node
+
+    def _field(self, key: int, target_xy):
+        """The geodesic distance field to a position target (None for the Euclidean cost)."""
+        if self.position_distance == "euclidean":
+            return None
+        if key == -1 and self.ctx.goal_field is not None:
+            return self.ctx.goal_field
+        if self.ctx.nav_grid is None:
+            raise ValueError("position_distance 'geodesic' needs the scene map (EpisodeContext.nav_grid)")
+        if key not in self._fields:
+            from socialwm.sim.geodesic import distance_field
+            self._fields[key] = distance_field(self.ctx.nav_grid, np.asarray(target_xy, np.float64))
+        return self._fields[key]
 
     @torch.inference_mode()
     def plan(self, obs: dict) -> dict:
@@ -147,4 +165,4 @@ def build_social_wm(sim_cfg, encoder_cfg, wm_path: str, cvae_path: str, planner_
                                                             planner_cfg.proposal_include_mean), planner_cfg.candidates,
                           tau if safety else None, planner_cfg.fallback,
                           jpeg_quality if planner_cfg.jpeg_roundtrip else None, name=name,
-                          safety_metric=planner_cfg.safety_metric)
+                          safety_metric=planner_cfg.safety_metric, position_distance=planner_cfg.position_distance)
