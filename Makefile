@@ -3,6 +3,7 @@
 #   make all                  every stage on PROFILE (default: default)
 #   make test                 unit tests + the whole chain on the tiny `test` profile
 #   make collect PROFILE=test one stage (and whatever it needs)
+#   make eval GOAL=image_subgoal      rerun one goal setting; make ablation NAME=planners: one ablation
 #   make bench                speed benchmarks -> reports/$(PROFILE)/bench.md
 #
 # A stage reruns when its code, its input artifacts, or its own params section changed
@@ -33,15 +34,22 @@ TRAIN_WM  := $(A)/train_wm/diagnostic.json
 TRAIN_CVAE := $(A)/train_cvae/summary.json
 EVAL_POS  := $(A)/eval_position/summary.json
 EVAL_IMG  := $(A)/eval_image_subgoal/summary.json
+ABLATE    := $(A)/ablations/summary.json
+REPORT    := $(A)/report/summary.json
 EVAL_SRC  := $(wildcard socialwm/eval/*.py) $(wildcard socialwm/planner/*.py) socialwm/baselines/astar.py \
              socialwm/baselines/orca.py socialwm/baselines/route_follower.py socialwm/metrics.py \
              socialwm/report/eval.py $(REPORT_CORE) \
              $(wildcard socialwm/cvae/*.py) $(wildcard socialwm/encoders/*.py) socialwm/wm/model.py socialwm/kinematics.py
 
+ABL_SRC   := stages/07_ablations.py socialwm/ablations.py socialwm/report/ablations.py $(wildcard socialwm/diffusion/*.py) \
+             $(wildcard socialwm/latent/*.py) socialwm/collect.py socialwm/encode_cache.py socialwm/wm/data.py \
+             socialwm/wm/sigreg.py $(EVAL_SRC) $(SIM_SRC)
+
 GOALS     := final_position position_subgoal final_image image_subgoal
+ABLATIONS := goals planners realizable_id latent
 
 .PHONY: all test test-unit test-chain bench clean distclean venv help stamps collect encode_cache train_wm \
-        train_cvae eval_position eval_image_subgoal eval bench-planner FORCE
+        train_cvae eval_position eval_image_subgoal eval ablations ablation report bench-planner FORCE
 .DEFAULT_GOAL := help
 
 help:
@@ -51,11 +59,14 @@ help:
 	@echo "make bench-planner                       planning-step latency only -> reports/\$$PROFILE/bench_planner.md"
 	@echo "make collect | encode_cache | train_wm | train_cvae | eval_position | eval_image_subgoal"
 	@echo "                                         one stage and its inputs"
+	@echo "make ablations | report                  stage 07 (all ablations) | stage 08 (reports/\$$PROFILE/README.md)"
 	@echo "make eval GOAL=<$(GOALS)>"
 	@echo "                                         (re)evaluate one goal setting"
+	@echo "make ablation NAME=<$(ABLATIONS)>"
+	@echo "                                         (re)run one ablation"
 	@echo "make clean                               remove artifacts/\$$PROFILE"
 
-all: collect encode_cache train_wm train_cvae eval_position eval_image_subgoal
+all: collect encode_cache train_wm train_cvae eval_position eval_image_subgoal ablations report
 
 # ---- environment -------------------------------------------------------------------------
 $(VENV_OK): requirements.txt
@@ -114,6 +125,24 @@ endif
 endif
 eval: $(TRAIN_CVAE)
 	$(PY) stages/$(EVAL_STAGE_$(GOAL)).py $(STAGE_ARGS) --goal $(GOAL)
+
+$(ABLATE): $(ABL_SRC) $(CORE) $(ST)/ablations.params.json $(EVAL_POS) $(EVAL_IMG) | $(VENV_OK)
+	$(PY) stages/07_ablations.py $(STAGE_ARGS)
+ablations: $(ABLATE)
+
+ifneq ($(filter ablation,$(MAKECMDGOALS)),)
+ifeq ($(filter $(NAME),$(ABLATIONS)),)
+$(error NAME must be one of: $(ABLATIONS) (got '$(NAME)'); e.g. make ablation NAME=planners)
+endif
+endif
+ablation: $(EVAL_POS) $(EVAL_IMG)
+	$(PY) stages/07_ablations.py $(STAGE_ARGS) --only $(NAME)
+
+$(REPORT): stages/08_report.py $(wildcard socialwm/report/*.py) $(REPORT_CORE) $(CORE) $(ST)/report.params.json \
+           socialwm/kinematics.py $(wildcard socialwm/wm/*.py) socialwm/sim/floorplan.py \
+           $(EVAL_POS) $(EVAL_IMG) $(ABLATE) | $(VENV_OK)
+	$(PY) stages/08_report.py $(STAGE_ARGS)
+report: $(REPORT)
 
 # ---- tests and benchmarks -----------------------------------------------------------------
 test: $(VENV_OK)

@@ -167,6 +167,109 @@ eval:                      # stages 05 / 06: closed loop, no keep-out gate (SPEC
   plot_episodes: 4
   progress: true
 
+ablations:                 # stage 07 (paper sections 4.4-4.8); rows reuse stage 05 / 06 logs where the run is identical
+  run: [goals, planners, realizable_id, latent]
+  goal: image_subgoal      # goal setting of the planners and realizable_id ablations (the paper's)
+  episodes: 0              # the first N fixed home test episodes (0 = all of eval.episodes)
+  cem:                     # MPC row: LeWM-style CEM over H x 3 chunks in normalised action space (LeWM: 300 / 30 / 30)
+    samples: 300
+    iterations: 30
+    elites: 30
+    init_std: 1.0
+    min_std: 0.05
+    momentum: 0.0
+    warm_start: true       # start from the previous plan shifted by one step
+    seed: 0
+
+diffusion:                 # Diffusion Policy proposer (planners ablation): 1-D conditional UNet over H x 3 chunks
+  channels: [64, 128]      # widths per UNet level
+  kernel_size: 5
+  n_groups: 8
+  cond_dim: 256            # condition encoder (current latent + action history, as the CVAE's)
+  cond_layers: 2
+  time_emb_dim: 64
+  train_steps: 100         # diffusion steps T
+  beta_schedule: squaredcos
+  prediction: epsilon
+  inference_steps: 10      # deterministic DDIM steps at planning time
+  clip_sample: true
+
+train_diffusion:           # trained in stage 07 on the frozen social_wm latents, the CVAE's contexts
+  epochs: 20
+  windows_per_epoch: 0
+  batch_size: 256
+  lr: 0.001
+  weight_decay: 0.0001
+  warmup_frac: 0.05
+  min_lr_frac: 0.05
+  grad_clip: 1.0
+  val_windows: 2000
+  eval_k: 8
+  seed: 0
+  num_threads: 0
+  device: auto
+  max_train_minutes: 0.0
+  progress: true
+
+latent_ablation:           # latent-representation ablation: LeWM trained from pixels vs the frozen encoder (base = paper)
+  lewm_variants: [cls, patch]  # LeWM-CLS / LeWM-Patch rows, each trained end to end from pixels with SIGReg
+  image_size: 224
+  patch_size: 14
+  dim: 192                 # ViT-tiny
+  depth: 12
+  heads: 3
+  mlp_ratio: 4.0
+  latent_dim: 192
+  projector_hidden: 2048
+  tokens: 16               # patch readout pooled to M tokens
+  predictor_depth: 6
+  predictor_heads: 16
+  history_len: 3
+  action: nominal
+  epochs: 10
+  windows_per_epoch: 0
+  batch_size: 128
+  lr: 0.0005
+  weight_decay: 0.001
+  warmup_frac: 0.05
+  min_lr_frac: 0.05
+  grad_clip: 1.0
+  lambda_sig: 0.09
+  sigreg_projections: 1024
+  sigreg_knots: 17
+  sigreg_t_max: 3.0
+  max_train_episodes: 0    # train episodes decoded into RAM (0 = all)
+  max_train_minutes: 0.0   # per variant (0 = no cap)
+  val_windows: 1000
+  pair_gaps: [1, 2, 4]     # pose probe: frame pairs (i, i+g)
+  probe_train_pairs: 4000
+  probe_val_pairs: 2000
+  pair_features: concat    # concat [z_i, z_j] (the paper: "the latent features of two frames") | diff | concat_diff
+  probe_kernel: rbf        # kernel ridge (rbf) | linear ridge (a linear map of [z_i, z_j] cannot compare the frames)
+  ridge_alphas: [0.001, 0.01, 0.1, 1.0, 10.0, 100.0, 1000.0, 10000.0, 100000.0, 1000000.0, 10000000.0]
+  cv_folds: 5              # folds hold out whole train scenes
+  goals: 300               # goal ranking: goal frames from the val split
+  goal_candidates: 32
+  candidate_source: episode  # episode: the goal's own val episode | scene: other val episodes of its scene
+  candidate_min_gap: 3     # candidates at least this many steps from the goal frame
+  bootstrap: 1000
+  dinov2_image_size: 224   # DINOv2 rows only when encoder.dinov2_checkpoint exists
+  encode_batch_size: 64
+  seed: 0
+  num_threads: 0
+  device: auto
+  progress: true
+
+report:                    # stage 08: reports/<profile>/README.md
+  videos: 3                # episode GIFs (top-down)
+  video_fps: 8
+  video_max_frames: 120
+  video_size_px: 240
+  figure_dpi: 90
+  qualitative_examples: 2  # nominal vs realizable windows in the qualitative figure
+  neighbour_pool_frames: 0 # val frames searched for the imagined latents' nearest neighbours (0 = all)
+  ci_bootstrap: 500
+
 profiles:
   test:
     sim:
@@ -191,6 +294,14 @@ profiles:
     train_cvae: {epochs: 2, batch_size: 32, val_windows: 100, eval_k: 4, progress: false}
     planner: {candidates: 4, calibration_chunks: 200}
     eval: {episodes: 3, transfer_episodes: 2, workers: 2, plot_episodes: 2, progress: false}
+    ablations: {cem: {samples: 8, iterations: 2, elites: 2}}
+    diffusion: {channels: [16, 32], n_groups: 4, cond_dim: 32, time_emb_dim: 16, train_steps: 20, inference_steps: 4}
+    train_diffusion: {epochs: 1, batch_size: 32, val_windows: 50, eval_k: 4, progress: false}
+    latent_ablation: {image_size: 32, patch_size: 8, dim: 16, depth: 1, heads: 2, latent_dim: 8, projector_hidden: 16,
+                      tokens: 4, predictor_depth: 1, predictor_heads: 2, history_len: 2, epochs: 1, windows_per_epoch: 32,
+                      batch_size: 16, sigreg_projections: 16, probe_train_pairs: 80, probe_val_pairs: 40, goals: 10,
+                      goal_candidates: 6, cv_folds: 2, bootstrap: 50, dinov2_image_size: 28, progress: false}
+    report: {videos: 1, video_max_frames: 12, video_size_px: 160, figure_dpi: 50, qualitative_examples: 1, ci_bootstrap: 20}
   default:   # scaled down for 2 CPU cores and a 25-minute training budget
     world_model: {tokens: 16, dim: 64, layers: 3, heads: 4, history_len: 4, horizon_len: 4}
     # lambda_id_imagined > 0 (not in the paper): the ID head also learns on imagined transitions, which the planner scores
@@ -203,6 +314,16 @@ profiles:
     # stalls the 1 m chunks in a dead end (final_position: 36% timeouts with euclidean)
     planner: {proposal_temperature: 2.0, safety_metric: xy_whitened, position_distance: geodesic}
     eval: {transfer_episodes: 50}
+    # 20 episodes per ablation row; CEM at 24 / 2 / 4 is ~3x the CVAE's planning cost here (LeWM's 300 / 30 / 30
+    # would take ~1 min per step on 2 cores)
+    ablations: {episodes: 20, cem: {samples: 24, iterations: 2, elites: 4}}
+    diffusion: {channels: [32, 64], cond_dim: 128, inference_steps: 8}   # 0.58M parameters
+    train_diffusion: {epochs: 8, lr: 0.002, val_windows: 1000, max_train_minutes: 3.5}
+    # LeWM at 64 px, ViT of 3 x 96: both variants ~5-6 min on 2 cores (the paper's ViT-tiny at 224 px is a GPU job)
+    latent_ablation: {image_size: 64, patch_size: 8, dim: 96, depth: 3, heads: 4, latent_dim: 64, projector_hidden: 256,
+                      predictor_depth: 2, predictor_heads: 4, epochs: 4, windows_per_epoch: 3200, batch_size: 64,
+                      lr: 0.001, sigreg_projections: 128, max_train_episodes: 800, max_train_minutes: 3.5,
+                      val_windows: 512, probe_train_pairs: 2000, cv_folds: 4, dinov2_image_size: 112}
   paper:
     sim:
       camera: {width: 224, height: 224}
@@ -220,3 +341,6 @@ profiles:
     train_wm: {pretrain_epochs: 20, joint_epochs: 10, batch_size: 128, sigreg_projections: 1024}
     # base cvae at M=16, D=384, T=8, H=8: 5.5M parameters (paper: ~5M); K = 8 candidates as the planner's
     train_cvae: {epochs: 30, val_windows: 5000, eval_k: 8}
+    diffusion: {channels: [128, 256], cond_dim: 512, time_emb_dim: 128}  # 9.5M parameters
+    train_diffusion: {epochs: 30, lr: 0.0005, val_windows: 5000}
+    latent_ablation: {lr: 0.00005}   # LeWM's

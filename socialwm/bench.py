@@ -77,15 +77,26 @@ def bench_encoders(enc_cfg, sizes: list[int]) -> list[dict]:
     return out
 
 
+def planner_variants(params, artifacts_root: Path) -> dict[str, dict]:
+    """The proposers to time, as the paper's planners table names them: CVAE always; MPC (CEM with
+    the `ablations.cem` settings); Diffusion Policy once stage 07 has trained it."""
+    variants = {"CVAE": {}, "MPC": dict(proposer="cem", cem_cfg=params["ablations"].cem)}
+    diffusion = artifacts_root / "ablations" / "diffusion" / "model.pt"
+    if diffusion.is_file():
+        variants["Diffusion Policy"] = dict(proposer="diffusion", diffusion_path=str(diffusion))
+    return variants
+
+
 def bench_planner(params, artifacts_root: Path, steps: int, repeats: int) -> dict | None:
     """Per-step latency of the Social-WM planner (encode + propose K + imagine + evaluate + select)
     from the trained checkpoints, in closed loop on the first fixed test episodes, at 1 thread and
-    at every core. None when stages 03 / 04 have not run."""
+    at every core, for each proposer of `planner_variants`. None when stages 03 / 04 have not run."""
     import torch
 
     from socialwm.eval.episodes import eval_sim_config, make_episode_set
     from socialwm.eval.runner import episode_context
     from socialwm.planner.social_wm import build_social_wm
+    from socialwm.report.paper import paper_numbers
     from socialwm.sim.env import SocialNavEnv
 
     wm_path = artifacts_root / "train_wm" / "social_wm" / "model.pt"
@@ -95,51 +106,58 @@ def bench_planner(params, artifacts_root: Path, steps: int, repeats: int) -> dic
     calib = artifacts_root / "eval" / "planner_calibration.json"
     tau = io.read_json(calib, "planner calibration")["tau"] if calib.exists() else 1.0
     sim = eval_sim_config(params["sim"], "home")
-    policy = build_social_wm(sim, params["encoder"], str(wm_path), str(cvae_path), params["planner"], tau,
-                             params["collect"].jpeg_quality)
     env = SocialNavEnv(sim, mode="eval")
     episodes = make_episode_set(params["sim"], "home", 4, params["eval"].seed)["episodes"]
+    spacing = params["eval"].subgoal_spacing_m
     rows = []
-    for threads in sorted({1, os.cpu_count() or 1}):
-        torch.set_num_threads(threads)
-        totals, encodes = [], []
-        for r in range(repeats):
-            spec = episodes[r % len(episodes)]
-            obs, info = env.reset(seed=int(spec["seed"]), options={"episode": spec})
-            policy.reset(episode_context(env, info, spec, "final_position", params["eval"].subgoal_spacing_m))
-            lat = []
-            for i in range(steps + 5):
+    for name, variant in planner_variants(params, artifacts_root).items():
+        policy = build_social_wm(sim, params["encoder"], str(wm_path), str(cvae_path), params["planner"], tau,
+                                 params["collect"].jpeg_quality, **variant)
+        for threads in sorted({1, os.cpu_count() or 1}):
+            torch.set_num_threads(threads)
+            totals, encodes = [], []
+            for r in range(repeats):
+                spec = episodes[r % len(episodes)]
+                obs, info = env.reset(seed=int(spec["seed"]), options={"episode": spec})
+                policy.reset(episode_context(env, info, spec, "final_position", spacing))
+                lat = []
+                for i in range(steps + 5):
+                    t0 = time.perf_counter()
+                    action = policy.act(obs, info)
+                    if i >= 5:                                   # the first steps warm the allocator up
+                        lat.append(1000 * (time.perf_counter() - t0))
+                    obs, _, term, trunc, info = env.step(action)
+                    if term or trunc:
+                        obs, info = env.reset(seed=int(spec["seed"]), options={"episode": spec})
+                        policy.reset(episode_context(env, info, spec, "final_position", spacing))
                 t0 = time.perf_counter()
-                action = policy.act(obs, info)
-                if i >= 5:                                   # the first steps warm the allocator up
-                    lat.append(1000 * (time.perf_counter() - t0))
-                obs, _, term, trunc, info = env.step(action)
-                if term or trunc:
-                    obs, info = env.reset(seed=int(spec["seed"]), options={"episode": spec})
-                    policy.reset(episode_context(env, info, spec, "final_position", params["eval"].subgoal_spacing_m))
-            t0 = time.perf_counter()
-            for _ in range(20):
-                policy.encode_images(obs["rgb"][None])
-            encodes.append(1000 * (time.perf_counter() - t0) / 20)
-            totals.append(lat)
-        medians = [statistics.median(x) for x in totals]
-        rows.append(dict(threads=threads, median_ms=statistics.median(medians),
-                         p95_ms=float(np.percentile(np.concatenate(totals), 95)),
-                         encode_ms=statistics.median(encodes), runs=repeats, steps=steps,
-                         candidates=params["planner"].candidates, horizon=policy.wm.cfg.horizon_len))
+                for _ in range(20):
+                    policy.encode_images(obs["rgb"][None])
+                encodes.append(1000 * (time.perf_counter() - t0) / 20)
+                totals.append(lat)
+            medians = [statistics.median(x) for x in totals]
+            rows.append(dict(planner=name, threads=threads, median_ms=statistics.median(medians),
+                             p95_ms=float(np.percentile(np.concatenate(totals), 95)),
+                             encode_ms=statistics.median(encodes), runs=repeats, steps=steps,
+                             candidates=params["planner"].candidates, horizon=policy.wm.cfg.horizon_len))
     env.close()
     torch.set_num_threads(1)
-    return {"rows": rows, "goal_ms": PAPER_PLANNING_MS}
+    paper = paper_numbers()["efficiency"]
+    return {"rows": rows, "goal_ms": PAPER_PLANNING_MS, "paper_ms": paper["latency_ms"], "paper_device": paper["device"]}
 
 
 def planner_section(planner: dict) -> list[str]:
     r0 = planner["rows"][0]
+    paper = planner.get("paper_ms", {"CVAE": planner["goal_ms"]})
+    device = planner.get("paper_device", "A5000 GPU")
     return [f"## Social-WM planning step (K={r0['candidates']}, H={r0['horizon']}, encoding included)", "",
             "Closed loop on the first fixed test episodes, `final_position`, timing `policy.act` "
-            f"(median of {r0['runs']} runs of {r0['steps']} steps; the p95 pools every step).", "",
-            md_table(["torch threads", "median [ms]", "p95 [ms]", "of which encoding [ms]", "goal [ms]"],
-                     [[r["threads"], round(r["median_ms"], 1), round(r["p95_ms"], 1), round(r["encode_ms"], 1),
-                       f"{planner['goal_ms']} (paper, A5000 GPU)"] for r in planner["rows"]]), ""]
+            f"(median of {r0['runs']} runs of {r0['steps']} steps; the p95 pools every step). "
+            f"The goal for CVAE is the paper's {planner['goal_ms']} ms; the paper's column is on {device}.", "",
+            md_table(["planner", "torch threads", "median [ms]", "p95 [ms]", "of which encoding [ms]", "paper [ms]"],
+                     [[r.get("planner", "CVAE"), r["threads"], round(r["median_ms"], 1), round(r["p95_ms"], 1),
+                       round(r["encode_ms"], 1), paper.get(r.get("planner", "CVAE"), "-")]
+                      for r in planner["rows"]]), ""]
 
 
 def main(argv=None):

@@ -15,15 +15,21 @@ STAGE_SECTIONS: dict[str, tuple[str, ...]] = {
     "train_cvae": ("world_model", "cvae", "train_cvae"),
     "eval_position": ("sim", "encoder", "planner", "eval"),
     "eval_image_subgoal": ("sim", "encoder", "planner", "eval"),
+    "ablations": ("sim", "encoder", "planner", "eval", "ablations", "diffusion", "train_diffusion", "latent_ablation"),
+    "report": ("sim", "eval", "report"),
 }
 
 
 def section_types() -> dict[str, type]:
     """Section name -> dataclass. Imported lazily so `socialwm.config` stays light."""
+    from socialwm.ablations import AblationsConfig
     from socialwm.collect import CollectConfig
     from socialwm.cvae.config import CVAEConfig, TrainCVAEConfig
     from socialwm.encoders.config import EncodeCacheConfig, EncoderConfig
+    from socialwm.diffusion.config import DiffusionConfig, TrainDiffusionConfig
     from socialwm.eval.config import EvalConfig, PlannerConfig
+    from socialwm.latent.config import LatentAblationConfig
+    from socialwm.report.config import ReportConfig
     from socialwm.sim.config import SimConfig
     from socialwm.wm.config import TrainWMConfig, WorldModelConfig
 
@@ -38,4 +44,9 @@ def section_types() -> dict[str, type]:
         "train_cvae": TrainCVAEConfig,
         "planner": PlannerConfig,
         "eval": EvalConfig,
+        "ablations": AblationsConfig,
+        "diffusion": DiffusionConfig,
+        "train_diffusion": TrainDiffusionConfig,
+        "latent_ablation": LatentAblationConfig,
+        "report": ReportConfig,
     }

@@ -1,30 +1,14 @@
 """The stage chain on the `test` profile, through the Makefile, as a user runs it."""
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
-import pytest
 import yaml
+from conftest import make
 
 ROOT = Path(__file__).resolve().parent.parent
-
-
-def make(*args, cwd=ROOT):
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
-    return subprocess.run(["make", "--no-print-directory", *args], cwd=cwd, env=env,
-                          capture_output=True, text=True, timeout=900)
-
-
-@pytest.fixture(scope="module")
-def chain(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("chain")
-    args = ["all", "PROFILE=test", f"ARTIFACTS={tmp / 'artifacts'}", f"REPORTS={tmp / 'reports'}"]
-    first = make(*args)
-    assert first.returncode == 0, first.stdout[-3000:] + first.stderr[-3000:]
-    return tmp, args, first
 
 
 def test_chain_writes_the_contracted_artifacts(chain):
@@ -64,6 +48,24 @@ def test_chain_writes_the_contracted_artifacts(chain):
         assert f"figures/eval_{goal}_topdown.png" in (r / f"eval_{goal}.md").read_text()
     assert json.loads((a / "eval_transfer" / "final_position" / "orca" / "metrics.json").read_text())["episodes"] == 2
     assert "tau" in json.loads((a / "eval" / "planner_calibration.json").read_text())
+    rows = {"goals": {"Final Image", "Image Subgoal", "Final Position", "Position Subgoal"},
+            "planners": {"MPC", "CVAE", "Diffusion Policy"},
+            "realizable_id": {"Latent WM", "+ Realizable ID", "Social-WM"}}
+    for name, names in rows.items():
+        table = json.loads((a / "ablations" / f"{name}.json").read_text())
+        assert set(table) == names and all(rates <= set(m) for m in table.values())
+        assert json.loads((a / "ablations" / f"{name}.meta.json").read_text())["episodes"] == 3
+    planners = json.loads((a / "ablations" / "planners.json").read_text())
+    stage06 = json.loads((a / "eval" / "image_subgoal" / "social_wm" / "metrics.json").read_text())
+    assert planners["CVAE"]["run_hash"] == stage06["run_hash"] and planners["CVAE"]["SR"] == stage06["SR"]
+    realizable = json.loads((a / "ablations" / "realizable_id.json").read_text())
+    assert realizable["Social-WM"]["run_hash"] == planners["MPC"]["run_hash"]       # one run, reused
+    latent = json.loads((a / "ablations" / "latent.json").read_text())
+    assert {"LeWM-CLS", "LeWM-Patch"} <= set(latent)
+    assert all({"R2_x", "R2_y", "R2_yaw", "err_at_min_m", "regret_m"} <= set(m) for m in latent.values())
+    assert "Diffusion Policy" in (r / "ablations.md").read_text()
+    readme = (r / "README.md").read_text()
+    assert "paper" in readme.lower() and "ablations.md" in readme
 
 
 def test_up_to_date_chain_reruns_nothing(chain):
@@ -82,8 +84,8 @@ def test_an_eval_setting_reruns_the_eval_stages_only(chain, tmp_path):
     edited = make(*args, f"PARAMS={params}")
     assert edited.returncode == 0, edited.stdout[-2000:] + edited.stderr[-2000:]
     ran = [s for s in ("01_collect", "02_encode_cache", "03_train_wm", "04_train_cvae", "05_eval_position",
-                       "06_eval_image_subgoal") if f"stages/{s}.py" in edited.stdout]
-    assert ran == ["05_eval_position", "06_eval_image_subgoal"], edited.stdout
+                       "06_eval_image_subgoal", "07_ablations", "08_report") if f"stages/{s}.py" in edited.stdout]
+    assert ran == ["05_eval_position", "06_eval_image_subgoal", "07_ablations", "08_report"], edited.stdout
 
 
 def test_editing_one_section_reruns_its_stage_and_downstream_only(chain, tmp_path):
@@ -104,6 +106,11 @@ def test_editing_one_section_reruns_its_stage_and_downstream_only(chain, tmp_pat
 def test_make_eval_rejects_an_unknown_goal():
     proc = make("eval", "GOAL=final_pose", "PROFILE=test")
     assert proc.returncode != 0 and "GOAL must be one of" in proc.stdout + proc.stderr
+
+
+def test_make_ablation_rejects_an_unknown_name():
+    proc = make("ablation", "NAME=planner", "PROFILE=test")
+    assert proc.returncode != 0 and "NAME must be one of" in proc.stdout + proc.stderr
 
 
 def test_a_missing_input_is_one_line_naming_the_file(tmp_path):

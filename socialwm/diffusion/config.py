@@ -28,7 +28,7 @@ class DiffusionConfig:
     encoder (layer-normalised flattened z_t + action history, as the CVAE's) -> MLP of cond_layers
     hidden layers of width cond_dim; time_emb_dim: sinusoidal diffusion-step embedding width.
     train_steps: diffusion steps T of the noise schedule; beta_schedule: 'squaredcos' (Nichol &
-    Dhariwal's cosine, Diffusion Policy's choice) or 'linear' (1e-4 .. 0.02); prediction: the
+    Dhariwal's cosine, Diffusion Policy's choice) or 'linear' (DDPM's, scaled to T); prediction: the
     network predicts the noise ('epsilon', the paper's) or the clean chunk ('sample');
     inference_steps: deterministic DDIM (eta = 0) steps at sampling time; clip_sample: clip the
     predicted clean chunk to [-1, 1] (the normalised action bounds) at every DDIM step.

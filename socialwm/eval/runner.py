@@ -180,8 +180,13 @@ def _is_current(path: Path, rhash: str) -> bool:
 
 def evaluate(method: MethodSpec, sim_cfg, episodes: list[dict], goal_setting: str, out_dir,
              spacing_m: float = 1.0, workers: int = 0, threads: int = 1, progress: bool = True,
-             thresholds: dict | None = None) -> dict:
-    """Play `episodes` with `method` under `goal_setting`; write logs + metrics.json; return metrics."""
+             thresholds: dict | None = None, reuse_from=()) -> dict:
+    """Play `episodes` with `method` under `goal_setting`; write logs + metrics.json; return metrics.
+
+    reuse_from: other runs' output folders; an episode log there with this run's identity (the same
+    method, arguments, env and goal) is copied instead of replayed (the ablations reuse stage 06's)."""
+    import shutil
+
     from tqdm import tqdm
 
     out_dir = Path(out_dir)
@@ -192,6 +197,12 @@ def evaluate(method: MethodSpec, sim_cfg, episodes: list[dict], goal_setting: st
     for stale in ep_dir.glob("*.npz"):
         if stale.stem not in wanted:
             stale.unlink()
+    for path in wanted.values():
+        source = next((Path(d) / "episodes" / path.name for d in reuse_from
+                       if _is_current(Path(d) / "episodes" / path.name, rhash)), None)
+        if source is not None and not _is_current(path, rhash):
+            with io.atomic_path(path) as tmp:
+                shutil.copyfile(source, tmp)
     todo = [(spec, goal_setting, spacing_m, str(wanted[spec["episode_id"]]), rhash)
             for spec in episodes if not _is_current(wanted[spec["episode_id"]], rhash)]
     workers = max(1, min(workers or os.cpu_count() or 1, len(todo) or 1))

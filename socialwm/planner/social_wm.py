@@ -77,6 +77,8 @@ class SocialWMPolicy:
     # ---- Policy ------------------------------------------------------------------------------
     def reset(self, ctx: EpisodeContext) -> None:
         self.ctx = ctx
+        if hasattr(self.proposer, "reset"):
+            self.proposer.reset()
         self.z_hist, self.a_hist = None, []
         self.z_goal_final = self.z_nodes = None
         if "final" in ctx.goal_images:
@@ -124,12 +126,20 @@ class SocialWMPolicy:
         n_ctx = self.z_hist.shape[0]
         a_hist = torch.tensor(np.asarray(self.a_hist[len(self.a_hist) - (n_ctx - 1):], np.float32).reshape(-1, 3),
                               dtype=self.dtype, device=self.device)
-        chunks = self.proposer.propose(self.z_hist, a_hist, self.k).to(self.dtype)         # (K, H, 3)
-        k = chunks.shape[0]
-        z_future = self.wm.rollout(self.z_hist.expand(k, *self.z_hist.shape),
-                                   a_hist.expand(k, *a_hist.shape), chunks)                  # (K, H, M, D)
-        c_safe = safety_cost(self.wm, z_now, chunks, z_future, self.safety_metric)
         pose = np.asarray(obs["pose"], np.float64)
+
+        def imagine(c: torch.Tensor) -> torch.Tensor:                                      # (N, H, M, D)
+            n = c.shape[0]
+            return self.wm.rollout(self.z_hist.expand(n, *self.z_hist.shape), a_hist.expand(n, *a_hist.shape), c)
+
+        if getattr(self.proposer, "needs_score", False):        # MPC: the proposer optimises the task cost
+            chunks = self.proposer.propose(self.z_hist, a_hist, self.k,
+                                           lambda c: self._task_cost(pose, c, imagine(c))[0])
+        else:
+            chunks = self.proposer.propose(self.z_hist, a_hist, self.k)
+        chunks = chunks.to(self.dtype)                                                        # (K, H, 3)
+        z_future = imagine(chunks)                                                            # (K, H, M, D)
+        c_safe = safety_cost(self.wm, z_now, chunks, z_future, self.safety_metric)
         cost, node = self._task_cost(pose, chunks, z_future)
         index, admissible = choose(c_safe, cost, self.tau, self.fallback)
         return {"chunks": chunks, "z_future": z_future, "c_safe": c_safe, "cost": cost, "index": index,
@@ -149,9 +159,12 @@ class SocialWMPolicy:
 
 
 def build_social_wm(sim_cfg, encoder_cfg, wm_path: str, cvae_path: str, planner_cfg, tau: float | None,
-                    jpeg_quality: int = 95, name: str = "social_wm", safety: bool = True):
-    """The Social-WM policy from its checkpoints (what the eval worker processes call)."""
-    from socialwm.cvae.model import load_cvae
+                    jpeg_quality: int = 95, name: str = "social_wm", safety: bool = True, proposer: str = "cvae",
+                    cem_cfg=None, diffusion_path: str | None = None):
+    """The Social-WM policy from its checkpoints (what the eval worker processes call).
+
+    proposer: 'cvae' (the default: the stage-04 CVAE), 'cem' (LeWM-style MPC with `cem_cfg`) or
+    'diffusion' (the Diffusion Policy checkpoint at `diffusion_path`): the planners ablation."""
     from socialwm.encoders import make_encoder
     from socialwm.wm.model import load_world_model
 
@@ -159,10 +172,19 @@ def build_social_wm(sim_cfg, encoder_cfg, wm_path: str, cvae_path: str, planner_
     if device == "auto":
         device = "cuda" if torch.cuda.is_available() else "cpu"
     wm = load_world_model(wm_path, map_location=device)
-    cvae = load_cvae(cvae_path, map_location=device)
+    if proposer == "cvae":
+        from socialwm.cvae.model import load_cvae
+        chunks = CVAEProposer(load_cvae(cvae_path, map_location=device), wm.cfg.history_len,
+                              planner_cfg.proposal_temperature, planner_cfg.proposal_include_mean)
+    elif proposer == "cem":
+        from socialwm.planner.cem import CEMConfig, CEMProposer
+        chunks = CEMProposer.for_world_model(cem_cfg or CEMConfig(), wm)
+    elif proposer == "diffusion":
+        from socialwm.diffusion.model import DiffusionProposer, load_diffusion
+        chunks = DiffusionProposer(load_diffusion(diffusion_path, map_location=device), wm.cfg.history_len)
+    else:
+        raise ValueError(f"proposer must be 'cvae', 'cem' or 'diffusion', got {proposer!r}")
     encoder = make_encoder(dataclasses.replace(encoder_cfg, device=device))
-    return SocialWMPolicy(wm, encoder, CVAEProposer(cvae, wm.cfg.history_len, planner_cfg.proposal_temperature,
-                                                            planner_cfg.proposal_include_mean), planner_cfg.candidates,
-                          tau if safety else None, planner_cfg.fallback,
+    return SocialWMPolicy(wm, encoder, chunks, planner_cfg.candidates, tau if safety else None, planner_cfg.fallback,
                           jpeg_quality if planner_cfg.jpeg_roundtrip else None, name=name,
                           safety_metric=planner_cfg.safety_metric, position_distance=planner_cfg.position_distance)

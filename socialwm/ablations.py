@@ -1,0 +1,192 @@
+"""Stage 07: the paper's four ablations (sections 4.4-4.8), on the main evaluation's test episodes.
+
+- ``goals`` (Table "goal settings"): the four goal settings of stages 05 / 06, read, not rerun.
+- ``planners`` (Table "planners", image subgoal): the same world model, safety evaluation and goal
+  cost with three proposers: MPC (LeWM-style CEM in latent space), CVAE (the default; stage 06's
+  episode logs are reused where the run is identical) and Diffusion Policy (trained here).
+- ``realizable_id`` (Table "realizable-action learning", image subgoal, MPC planner as the paper):
+  Latent WM (no ID loss, no safety evaluation), + Realizable ID (ID loss, no safety evaluation),
+  Social-WM (both; the planners ablation's MPC row, reused).
+- ``latent`` (Table "latent representation"): pose-decodability probe and goal ranking on frame
+  pairs for the end-to-end LeWM encoder (trained from pixels here) and the frozen encoder.
+
+Layout (SPEC section 6):
+    artifacts/<p>/ablations/<name>.json        {row name as the paper writes it: metrics}
+    artifacts/<p>/ablations/<name>.meta.json   goal, episodes, settings, notes
+    artifacts/<p>/ablations/<name>/<row>/      episode logs of the closed-loop rows
+    artifacts/<p>/ablations/diffusion/         the Diffusion Policy checkpoint (planners)
+    artifacts/<p>/ablations/latent/            the LeWM encoders (latent)
+"""
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+
+from socialwm import io
+from socialwm.config import to_dict
+from socialwm.encoders.config import check_bounds
+from socialwm.errors import ArtifactError
+from socialwm.eval.policy import GOALS
+from socialwm.planner.cem import CEMConfig
+
+ABLATIONS = ("goals", "planners", "realizable_id", "latent")
+GOAL_ROWS = {"final_image": "Final Image", "image_subgoal": "Image Subgoal", "final_position": "Final Position",
+             "position_subgoal": "Position Subgoal"}
+CLOSED_LOOP = ("planners", "realizable_id")
+
+
+@dataclass(frozen=True)
+class AblationsConfig:
+    """Stage 07. run: which ablations (in order; `latent` needs no closed loop); goal: the goal setting
+    of the planners and realizable_id ablations (the paper: image_subgoal); episodes: the first N of
+    the fixed home test episodes (0 = all of `eval.episodes`); cem: the MPC planner (LeWM's CEM)."""
+
+    run: list[str] = field(default_factory=lambda: list(ABLATIONS))
+    goal: str = field(default="image_subgoal", metadata={"choices": list(GOALS)})
+    episodes: int = field(default=0, metadata={"min": 0})
+    cem: CEMConfig = field(default_factory=CEMConfig)
+
+    def __post_init__(self):
+        check_bounds(self)
+        unknown = [name for name in self.run if name not in ABLATIONS]
+        if unknown:
+            raise ValueError(f"run: unknown ablation(s) {unknown}; choose from {list(ABLATIONS)}")
+
+
+def slug(row: str) -> str:
+    """Folder name of a table row: 'Diffusion Policy' -> 'diffusion_policy', '+ Realizable ID' -> 'realizable_id'."""
+    return re.sub(r"[^a-z0-9]+", "_", row.lower()).strip("_")
+
+
+# ---- rows ------------------------------------------------------------------------------------
+def goals_rows(run, cfg: AblationsConfig) -> tuple[dict, dict]:
+    rows, episodes = {}, set()
+    for goal, row in GOAL_ROWS.items():
+        path = run.artifacts_root / "eval" / goal / "social_wm" / "metrics.json"
+        if not path.is_file():
+            stage = "05 (make eval GOAL=%s)" if "position" in goal else "06 (make eval GOAL=%s)"
+            raise ArtifactError(f"{path}: missing; run stage {stage % goal}")
+        rows[row] = io.read_json(path, "eval metrics")
+        episodes.add(rows[row]["episodes"])
+    meta = {"goal": "all four", "episodes": max(episodes), "settings": {"source": "stages 05 and 06 (not rerun)"},
+            "notes": ["Social-WM with the same world model, CVAE proposer and safety evaluation in every row."]}
+    return rows, meta
+
+
+def _social_wm_spec(run, name: str, tau, wm_variant: str = "social_wm", **extra):
+    from socialwm.eval.experiment import method_specs
+    from socialwm.eval.runner import MethodSpec
+
+    base = method_specs(run, ["social_wm"], tau)[0]
+    kwargs = dict(base.kwargs, tau=tau, **extra)
+    if wm_variant != "social_wm":
+        path = run.artifact("train_wm", wm_variant, "model.pt")
+        if not path.is_file():
+            raise ArtifactError(f"{path}: missing; stage 03 trains it when train_wm.variants lists '{wm_variant}'")
+        kwargs["wm_path"] = str(path)
+    return MethodSpec(name, kwargs)
+
+
+def diffusion_checkpoint(run, log) -> str:
+    """Train the Diffusion Policy proposer once per (world model, configs); returns its checkpoint."""
+    from socialwm.diffusion.train import train_diffusion
+    from socialwm.eval.runner import file_digest
+
+    from socialwm.eval.experiment import checkpoints
+
+    wm_path = checkpoints(run)["wm_path"]
+    out = run.out_dir / "diffusion"
+    key = {"wm": file_digest(wm_path), "diffusion": to_dict(run.params["diffusion"]),
+           "train": to_dict(run.params["train_diffusion"])}
+    done = out / "key.json"
+    if not (done.is_file() and io.read_json(done, "diffusion key") == key and (out / "model.pt").is_file()):
+        log.info("training the Diffusion Policy proposer")
+        train_diffusion(run.artifact("collect"), run.artifact("encode_cache"), wm_path, out, run.params["diffusion"],
+                        run.params["train_diffusion"], progress=run.params["train_diffusion"].progress, log=log)
+        io.write_json(done, key)
+    return str(out / "model.pt")
+
+
+def planner_specs(run, cfg: AblationsConfig, tau: float) -> dict:
+    from socialwm.eval.experiment import method_specs
+
+    return {"MPC": _social_wm_spec(run, "mpc", tau, proposer="cem", cem_cfg=cfg.cem),
+            "CVAE": method_specs(run, ["social_wm"], tau)[0],          # stage 06's run: its logs are reused
+            "Diffusion Policy": _social_wm_spec(run, "diffusion_policy", tau, proposer="diffusion",
+                                                diffusion_path=diffusion_checkpoint(run, run.log))}
+
+
+def realizable_id_specs(run, cfg: AblationsConfig, tau: float) -> dict:
+    mpc = dict(proposer="cem", cem_cfg=cfg.cem)
+    return {"Latent WM": _social_wm_spec(run, "mpc_latent_wm", None, wm_variant="latent_wm", **mpc),
+            "+ Realizable ID": _social_wm_spec(run, "mpc_no_safety", None, **mpc),
+            "Social-WM": _social_wm_spec(run, "mpc", tau, **mpc)}          # the planners ablation's MPC row
+
+
+def closed_loop_rows(run, cfg: AblationsConfig, name: str) -> tuple[dict, dict]:
+    from socialwm.eval.experiment import episodes_for, planner_tau, thresholds
+    from socialwm.eval.episodes import eval_sim_config
+    from socialwm.eval.runner import evaluate
+
+    ev, sim = run.params["eval"], run.params["sim"]
+    tau = planner_tau(run, run.log)["tau"]
+    specs = (planner_specs if name == "planners" else realizable_id_specs)(run, cfg, tau)
+    episodes = episodes_for(run, "home")
+    episodes = episodes[:cfg.episodes] if cfg.episodes else episodes
+    # identical runs elsewhere (stage 06, the other closed-loop ablation) are copied, not replayed
+    reuse = [run.artifacts_root / "eval" / cfg.goal / "social_wm"] + \
+            [run.out_dir / other / "mpc" for other in CLOSED_LOOP if other != name]
+    rows = {}
+    for row, spec in specs.items():
+        rows[row] = evaluate(spec, eval_sim_config(sim, "home"), episodes, cfg.goal, run.out_dir / name / slug(row),
+                             ev.subgoal_spacing_m, ev.workers, run.params["planner"].num_threads, ev.progress,
+                             thresholds(sim), reuse_from=reuse)
+        m = rows[row]
+        run.log.info("%s/%s: SR %.3f SPL %.3f PSC %.3f H-Coll %.3f latency %.1f ms", name, row, m["SR"], m["SPL"],
+                     m["PSC"], m["H-Coll"], m["latency_ms"]["median"] or 0)
+    planner = run.params["planner"]
+    settings = {"goal": cfg.goal, "episodes": len(episodes), "candidates K": planner.candidates,
+                "tau": round(tau, 4), "safety metric": planner.safety_metric,
+                "CEM (samples / iterations / elites)": f"{cfg.cem.samples} / {cfg.cem.iterations} / {cfg.cem.elites}"}
+    notes = [f"The first {len(episodes)} of the fixed home test episodes, the same for every row."]
+    if name == "planners":
+        notes.append("Latency: median planning step on this machine (encoder included), every row measured by the "
+                     "same evaluation code; the CVAE row's logs are stage 06's where the run is identical.")
+    else:
+        notes.append("Rows without safety evaluation admit every candidate (tau = none); 'Latent WM' plans on the "
+                     "world model trained without the ID loss (train_wm variant latent_wm).")
+    return rows, {"goal": cfg.goal, "episodes": len(episodes), "settings": settings, "notes": notes}
+
+
+def latent_rows(run, cfg: AblationsConfig) -> tuple[dict, dict]:
+    from socialwm.latent import run_latent_ablation
+
+    lat = run.params["latent_ablation"]
+    out = run.out_dir / "latent"
+    r = run.params["sim"].robot
+    rows = run_latent_ablation(run.artifact("collect"), run.artifact("encode_cache"), out, lat, run.params["encoder"],
+                               action_low=(r.fwd_min_m, -r.lat_max_m, -r.yaw_max_rad),
+                               action_high=(r.fwd_max_m, r.lat_max_m, r.yaw_max_rad))
+    done = io.read_json(out / "meta.json", "latent ablation meta") if (out / "meta.json").is_file() else {}
+    notes = [f"Pose probe: {'kernel (RBF)' if lat.probe_kernel == 'rbf' else 'linear'} ridge regression on "
+             f"[z_i, z_j] ({lat.pair_features}), fit on train-split frame pairs, scored on val-split pairs (other "
+             "scenes); goal ranking over frames of the goal's val episode (cost = -cosine of the flattened latents); "
+             "the same pairs and goals for every row."]
+    notes += [f"{row}: skipped ({why})" for row, why in (done.get("skipped") or {}).items()]
+    keys = ("image_size", "patch_size", "dim", "depth", "latent_dim", "tokens", "epochs", "max_train_minutes",
+            "pair_gaps", "probe_train_pairs", "probe_val_pairs", "pair_features", "probe_kernel", "goals",
+            "goal_candidates", "candidate_source", "candidate_min_gap")
+    return rows, {"settings": {k: v for k, v in to_dict(lat).items() if k in keys}, "notes": notes}
+
+
+def run_ablation(run, cfg: AblationsConfig, name: str) -> dict:
+    """Run one ablation; write ablations/<name>.json and .meta.json; return its rows."""
+    if name == "goals":
+        rows, meta = goals_rows(run, cfg)
+    elif name in CLOSED_LOOP:
+        rows, meta = closed_loop_rows(run, cfg, name)
+    else:
+        rows, meta = latent_rows(run, cfg)
+    io.write_json(run.out_dir / f"{name}.json", rows)
+    io.write_json(run.out_dir / f"{name}.meta.json", meta)
+    return rows

@@ -1,0 +1,310 @@
+"""LeWM: an end-to-end JEPA world model trained from pixels (the ablation's "LeWM-CLS" / "LeWM-Patch").
+
+As LeWM (Maes et al.): a small ViT encodes each frame; an MLP projector with BatchNorm maps
+its readout to the embedding; an action-conditioned predictor (the project's AdaLN-zero causal
+transformer, `wm.model.Predictor`) predicts the embedding of frame t+1 from the embeddings and
+actions of frames <= t, teacher-forced over a history of T frames. The loss is
+
+    L = MSE(z_hat_{t+1}, z_{t+1}) + lambda_sig * SIGReg(z)
+
+with gradients through both sides of the MSE (no stop-gradient, no EMA target): SIGReg on every
+frame's embedding is what keeps it from collapsing. Two readouts, one model each:
+  cls    the CLS token -> z (1, D)
+  patch  the patch grid adaptively average-pooled to M tokens, each projected -> z (M, D);
+         SIGReg sees the flattened (M*D) frame embedding, the vector the probes and the image-goal
+         cost use.
+Training follows stage 03's conventions: AdamW, linear warmup + cosine, a checkpoint every epoch
+(model, optimiser, history, keyed by a fingerprint of the settings) that a rerun resumes from,
+per-epoch seeds so a resumed run ends where an uninterrupted one does, a time cap per variant.
+"""
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+from tqdm import tqdm
+
+from socialwm import io
+from socialwm.encoders.base import IMAGENET_MEAN, IMAGENET_STD
+from socialwm.latent.config import LEWM_FIELDS, LatentAblationConfig
+from socialwm.latent.frames import PixelWindows
+from socialwm.wm.config import WorldModelConfig
+from socialwm.wm.model import DEFAULT_ACTION_HIGH, DEFAULT_ACTION_LOW, ActionNormalizer, Block, Predictor
+from socialwm.wm.sigreg import SIGReg
+from socialwm.wm.train import _seed, lr_factor
+
+log = logging.getLogger(__name__)
+CHECKPOINT_FORMAT = 1
+
+
+class ViT(nn.Module):
+    """Images (B, 3, S, S) -> (CLS (B, dim), patch grid (B, dim, g, g)), g = S / patch_size."""
+
+    def __init__(self, image_size: int, patch_size: int, dim: int, depth: int, heads: int, mlp_ratio: float):
+        super().__init__()
+        self.grid = image_size // patch_size
+        self.patch_embed = nn.Conv2d(3, dim, kernel_size=patch_size, stride=patch_size)
+        self.cls_token = nn.Parameter(torch.zeros(1, 1, dim))
+        self.pos_embed = nn.Parameter(torch.randn(1, 1 + self.grid ** 2, dim) * 0.02)
+        self.blocks = nn.ModuleList(Block(dim, heads, mlp_ratio, 0.0, adaln=False) for _ in range(depth))
+        self.norm = nn.LayerNorm(dim)
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        b = x.shape[0]
+        x = self.patch_embed(x).flatten(2).transpose(1, 2)                      # (B, g*g, dim)
+        x = torch.cat([self.cls_token.expand(b, -1, -1), x], dim=1) + self.pos_embed
+        for block in self.blocks:
+            x = block(x, None)
+        x = self.norm(x)
+        grid = x[:, 1:].transpose(1, 2).reshape(b, -1, self.grid, self.grid)
+        return x[:, 0], grid
+
+
+class Projector(nn.Module):
+    """LeWM's projector: Linear -> BatchNorm1d -> GELU -> Linear, on (..., dim) -> (..., D)."""
+
+    def __init__(self, dim: int, hidden: int, out: int):
+        super().__init__()
+        self.net = nn.Sequential(nn.Linear(dim, hidden), nn.BatchNorm1d(hidden), nn.GELU(), nn.Linear(hidden, out))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.net(x.reshape(-1, x.shape[-1])).reshape(*x.shape[:-1], -1)
+
+
+class LeWM(nn.Module):
+    """Encoder (ViT + readout + projector) and action-conditioned predictor of one variant."""
+
+    def __init__(self, cfg: LatentAblationConfig, variant: str, action_low=DEFAULT_ACTION_LOW,
+                 action_high=DEFAULT_ACTION_HIGH):
+        super().__init__()
+        if variant not in ("cls", "patch"):
+            raise ValueError(f"LeWM variant must be 'cls' or 'patch', got {variant!r}")
+        self.cfg, self.variant = cfg, variant
+        self.tokens = 1 if variant == "cls" else cfg.tokens
+        self.encoder = ViT(cfg.image_size, cfg.patch_size, cfg.dim, cfg.depth, cfg.heads, cfg.mlp_ratio)
+        self.projector = Projector(cfg.dim, cfg.projector_hidden, cfg.latent_dim)
+        self.predictor = Predictor(WorldModelConfig(
+            tokens=self.tokens, dim=cfg.latent_dim, layers=cfg.predictor_depth, heads=cfg.predictor_heads,
+            mlp_ratio=cfg.mlp_ratio, history_len=cfg.history_len, horizon_len=1, conditioning="adaln_zero",
+            action_emb_dim=min(1024, max(4, cfg.latent_dim))))
+        self.actions = ActionNormalizer(action_low, action_high)
+        self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
+        self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
+
+    @property
+    def device(self) -> torch.device:
+        return self.mean.device
+
+    def preprocess(self, frames) -> torch.Tensor:
+        """uint8 RGB (B, H, W, 3) numpy / tensor -> (B, 3, S, S) float, ImageNet-normalised."""
+        x = torch.as_tensor(np.ascontiguousarray(frames) if isinstance(frames, np.ndarray) else frames)
+        if x.dtype != torch.uint8 or x.ndim != 4 or x.shape[-1] != 3:
+            raise ValueError(f"expected uint8 RGB frames (B, H, W, 3), got {x.dtype} {tuple(x.shape)}")
+        x = x.to(self.device).permute(0, 3, 1, 2).float().div_(255.0)
+        s = self.cfg.image_size
+        if x.shape[-2:] != (s, s):
+            x = F.interpolate(x, size=(s, s), mode="bilinear", align_corners=False, antialias=True)
+        return (x - self.mean) / self.std
+
+    def encode(self, x: torch.Tensor) -> torch.Tensor:
+        """Preprocessed images (N, 3, S, S) -> embeddings z (N, M, D) (M = 1 for 'cls')."""
+        cls, grid = self.encoder(x)
+        if self.variant == "cls":
+            return self.projector(cls)[:, None]
+        g = math.isqrt(self.tokens)
+        pooled = F.adaptive_avg_pool2d(grid, g).flatten(2).transpose(1, 2)      # (N, M, dim)
+        return self.projector(pooled)
+
+    def predict(self, z: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """z (B, T, M, D), actions (B, T, 3) physical -> (B, T, M, D): entry t predicts z_{t+1}."""
+        return self.predictor(z, self.actions.normalize(actions))
+
+    @torch.no_grad()
+    def features(self, frames, batch_size: int = 256) -> np.ndarray:
+        """uint8 frames (N, H, W, 3) -> flattened embeddings (N, M*D) float32 (eval mode)."""
+        was_training = self.training
+        self.eval()
+        out = [self.encode(self.preprocess(frames[i:i + batch_size])).flatten(1).float().cpu().numpy()
+               for i in range(0, len(frames), batch_size)]
+        self.train(was_training)
+        return np.concatenate(out) if out else np.zeros((0, self.tokens * self.cfg.latent_dim), np.float32)
+
+    def describe(self) -> dict:
+        return {"format": CHECKPOINT_FORMAT, "variant": self.variant, "config": asdict(self.cfg),
+                "action_low": self.actions.low.tolist(), "action_high": self.actions.high.tolist()}
+
+    def save(self, path, **extra) -> None:
+        payload = {**self.describe(), "state_dict": {k: v.detach().cpu() for k, v in self.state_dict().items()},
+                   "extra": extra}
+        with io.atomic_path(path) as tmp:
+            torch.save(payload, tmp)
+
+
+def load_lewm(path, map_location="cpu") -> LeWM:
+    """Rebuild a LeWM from `LeWM.save`'s file (eval mode)."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: LeWM checkpoint missing; rerun the latent ablation (stage 07)")
+    try:
+        payload = torch.load(path, map_location=map_location, weights_only=False)
+        cfg = LatentAblationConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in payload["config"].items()})
+        model = LeWM(cfg, payload["variant"], payload["action_low"], payload["action_high"])
+        model.load_state_dict(payload["state_dict"])
+    except (KeyError, RuntimeError, EOFError, TypeError, ValueError) as err:
+        raise ValueError(f"{path}: corrupt or incompatible LeWM checkpoint ({err}); rerun stage 07") from None
+    model.extra = payload.get("extra", {})
+    return model.eval()
+
+
+# ------------------------------------------------------------------------------------------
+# training
+# ------------------------------------------------------------------------------------------
+class LeWMObjective(nn.Module):
+    """Teacher-forced next-embedding MSE + lambda_sig * SIGReg over every frame's embedding."""
+
+    def __init__(self, model: LeWM, cfg: LatentAblationConfig):
+        super().__init__()
+        self.model, self.cfg = model, cfg
+        self.sigreg = SIGReg(cfg.sigreg_projections, cfg.sigreg_knots, cfg.sigreg_t_max)
+
+    def forward(self, pixels: torch.Tensor, actions: torch.Tensor, generator=None) -> dict[str, torch.Tensor]:
+        """pixels (B, T+1, S, S, 3) uint8, actions (B, T, 3) physical -> losses (scalars)."""
+        b, w = pixels.shape[:2]
+        m = self.model
+        z = m.encode(m.preprocess(pixels.reshape(b * w, *pixels.shape[2:]))).reshape(b, w, m.tokens, -1)
+        pred = m.predict(z[:, :-1], actions.to(z.device))
+        tf = (pred - z[:, 1:]).square().mean()
+        sig = self.sigreg(z.flatten(2).transpose(0, 1), generator)      # (T+1 groups, B samples, M*D)
+        with torch.no_grad():
+            copy = (z[:, :-1] - z[:, 1:]).square().mean()
+            emb_std = z.flatten(2).std(dim=0).mean()
+        return {"loss": tf + self.cfg.lambda_sig * sig, "tf": tf, "sig": sig, "tf_copy": copy, "emb_std": emb_std}
+
+
+def _param_groups(model: nn.Module, weight_decay: float) -> list[dict]:
+    decay = [p for n, p in model.named_parameters() if p.dim() >= 2 and "pos" not in n and "token" not in n]
+    no_decay = [p for n, p in model.named_parameters() if not (p.dim() >= 2 and "pos" not in n and "token" not in n)]
+    return [{"params": decay, "weight_decay": weight_decay}, {"params": no_decay, "weight_decay": 0.0}]
+
+
+def train_lewm(variant: str, train: PixelWindows, val: PixelWindows, cfg: LatentAblationConfig, out_dir,
+               device="cpu", action_low=DEFAULT_ACTION_LOW, action_high=DEFAULT_ACTION_HIGH,
+               fingerprint: dict | None = None, stop_after_epoch: int | None = None) -> dict:
+    """Train (or resume) one LeWM variant into out_dir/{checkpoint.pt, model.pt, history.json}.
+
+    Returns {"model": LeWM (eval mode), "history": [...], "truncated": bool, "model_path": Path,
+    "complete": bool}. stop_after_epoch simulates an interruption (tests)."""
+    out_dir = Path(out_dir)
+    device = torch.device(device)
+    if len(train) == 0 or len(val) == 0:
+        raise ValueError(f"LeWM {variant}: no {cfg.history_len + 1}-frame windows in the "
+                         f"{'train' if len(train) == 0 else 'val'} episodes; lower latent.history_len")
+    torch.manual_seed(_seed(cfg.seed, "lewm", variant, "init"))
+    model = LeWM(cfg, variant, action_low, action_high).to(device)
+    objective = LeWMObjective(model, cfg).to(device)
+    optimizer = torch.optim.AdamW(_param_groups(model, cfg.weight_decay), lr=cfg.lr, betas=(0.9, 0.95))
+    per_epoch = cfg.windows_per_epoch or len(train)
+    steps_per_epoch = max(1, per_epoch // cfg.batch_size)                # full batches: BatchNorm, SIGReg
+    total = steps_per_epoch * cfg.epochs
+    fingerprint = {**(fingerprint or {}), "variant": variant, "windows": [len(train), len(val)],
+                   "config": {k: v for k, v in asdict(cfg).items() if k in LEWM_FIELDS}}
+    ckpt = out_dir / "checkpoint.pt"
+    epoch, step, history = 0, 0, []
+    if ckpt.is_file():
+        try:
+            state = torch.load(ckpt, map_location=device, weights_only=False)
+            if state.get("fingerprint") == fingerprint:
+                model.load_state_dict(state["model"])
+                optimizer.load_state_dict(state["optimizer"])
+                epoch, step, history = state["epoch"], state["step"], state["history"]
+                log.info("LeWM-%s: resumed after epoch %d/%d", variant, epoch, cfg.epochs)
+            else:
+                log.info("LeWM-%s: checkpoint %s was made with other settings; training from scratch", variant, ckpt)
+        except (RuntimeError, EOFError, OSError, KeyError) as err:
+            log.warning("LeWM-%s: unreadable checkpoint %s (%s); training from scratch", variant, ckpt, err)
+    deadline = time.monotonic() + 60 * cfg.max_train_minutes if cfg.max_train_minutes > 0 else None
+    truncated = False
+    val_rows = np.random.default_rng(_seed(cfg.seed, "lewm-val")).permutation(len(val))[:cfg.val_windows or len(val)]
+    while epoch < cfg.epochs:
+        if deadline is not None and time.monotonic() > deadline:
+            log.warning("LeWM-%s: max_train_minutes reached; stopping after epoch %d/%d", variant, epoch, cfg.epochs)
+            truncated = True
+            break
+        t0 = time.perf_counter()
+        rng = np.random.default_rng(_seed(cfg.seed, "lewm", variant, epoch))
+        n = len(train)
+        rows = rng.choice(n, size=steps_per_epoch * cfg.batch_size, replace=steps_per_epoch * cfg.batch_size > n)
+        gen = torch.Generator().manual_seed(_seed(cfg.seed, "lewm", variant, epoch, "sigreg"))
+        torch.manual_seed(_seed(cfg.seed, "lewm", variant, epoch, "torch"))
+        objective.train()
+        sums: dict[str, float] = {}
+        bar = tqdm(range(steps_per_epoch), desc=f"LeWM-{variant} {epoch + 1}/{cfg.epochs}", leave=False,
+                   disable=not cfg.progress)
+        for i in bar:
+            f = lr_factor(step, total, cfg.warmup_frac, cfg.min_lr_frac)
+            for g in optimizer.param_groups:
+                g["lr"] = cfg.lr * f
+            pixels, actions = train.batch(rows[i * cfg.batch_size:(i + 1) * cfg.batch_size])
+            out = objective(pixels.to(device), actions, gen)
+            optimizer.zero_grad(set_to_none=True)
+            out["loss"].backward()
+            if cfg.grad_clip > 0:
+                nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
+            optimizer.step()
+            step += 1
+            for k, v in out.items():
+                sums[k] = sums.get(k, 0.0) + float(v.detach())
+            if i % 10 == 0:
+                bar.set_postfix(loss=f"{sums['loss'] / (i + 1):.3f}", tf=f"{sums['tf'] / (i + 1):.4f}")
+        train_stats = {k: v / steps_per_epoch for k, v in sums.items()}
+        val_stats = _validate(objective, val, val_rows, cfg, device)
+        epoch += 1
+        history.append({"epoch": epoch, "step": step, "seconds": round(time.perf_counter() - t0, 2),
+                        "train": train_stats, "val": val_stats})
+        log.info("LeWM-%s epoch %d/%d: train loss %.4f (tf %.4f sig %.3f) | val tf %.4f / copy %.4f, sig %.3f, "
+                 "emb std %.3f  %.0fs", variant, epoch, cfg.epochs, train_stats["loss"], train_stats["tf"],
+                 train_stats["sig"], val_stats["tf"], val_stats["tf_copy"], val_stats["sig"], val_stats["emb_std"],
+                 history[-1]["seconds"])
+        state = {"fingerprint": fingerprint, "epoch": epoch, "step": step, "history": history,
+                 "model": model.state_dict(), "optimizer": optimizer.state_dict()}
+        with io.atomic_path(ckpt) as tmp:
+            torch.save(state, tmp)
+        if stop_after_epoch is not None and epoch >= stop_after_epoch:
+            break
+    complete = epoch >= cfg.epochs or truncated
+    io.write_json(out_dir / "history.json", {"variant": variant, "epochs": cfg.epochs, "history": history,
+                                             "truncated": truncated, "steps_per_epoch": steps_per_epoch,
+                                             "windows_per_epoch": steps_per_epoch * cfg.batch_size,
+                                             "train_windows": len(train), "val_windows": len(val_rows)})
+    model_path = out_dir / "model.pt"
+    if complete:
+        model.save(model_path, epochs=epoch, truncated=truncated)
+    return {"model": model.eval(), "history": history, "truncated": truncated, "model_path": model_path,
+            "complete": complete}
+
+
+@torch.no_grad()
+def _validate(objective: LeWMObjective, val: PixelWindows, rows: np.ndarray, cfg: LatentAblationConfig,
+              device) -> dict:
+    """Mean losses over the held-out windows `rows` (eval mode: BatchNorm running statistics)."""
+    objective.eval()
+    gen = torch.Generator().manual_seed(_seed(cfg.seed, "lewm-val", "sigreg"))
+    sums, count = {}, 0
+    for lo in range(0, len(rows), cfg.batch_size):
+        part = rows[lo:lo + cfg.batch_size]
+        if len(part) < 2:
+            continue
+        pixels, actions = val.batch(part)
+        out = objective(pixels.to(device), actions, gen)
+        for k, v in out.items():
+            sums[k] = sums.get(k, 0.0) + float(v) * len(part)
+        count += len(part)
+    objective.train()
+    return {k: v / max(count, 1) for k, v in sums.items()}

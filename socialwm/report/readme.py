@@ -1,0 +1,522 @@
+"""reports/<profile>/README.md: the setting, every paper table reproduced from artifacts, figures, videos.
+
+Every number is read from the artifacts at run time; the paper's published numbers come only from
+`paper_numbers.yaml` and always sit in their own column group, right of a `‖` column, headed
+"paper: ...". A missing required artifact raises `ArtifactError` naming the file and the stage to
+run; the optional ones (ablations, benchmarks) render as "not run".
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from socialwm import io
+from socialwm.errors import ArtifactError
+from socialwm.report.config import ReportConfig
+from socialwm.report.eval import LABELS, RATES
+from socialwm.report.figures import md_table
+from socialwm.report.paper import paper_numbers
+
+STAGES = {"collect": "01 (`make collect`)", "encode_cache": "02 (`make encode_cache`)",
+          "train_wm": "03 (`make train_wm`)", "train_cvae": "04 (`make train_cvae`)",
+          "eval_position": "05 (`make eval_position`)", "eval_image_subgoal": "06 (`make eval_image_subgoal`)",
+          "ablations": "07 (`make ablations`)"}
+GOALS = {"final_image": "Final Image", "image_subgoal": "Image Subgoal", "final_position": "Final Position",
+         "position_subgoal": "Position Subgoal"}
+GOAL_STAGE = {"final_position": "eval_position", "position_subgoal": "eval_position",
+              "final_image": "eval_image_subgoal", "image_subgoal": "eval_image_subgoal"}
+PAPER_MAIN_ROWS = {"astar": "A*", "orca": "ORCA", "habitat_official": "Habitat-official", "falcon": "Falcon",
+                   "navthinker": "NavThinker", "social_wm": "Social-WM"}
+ID_ROWS = {"Latent WM": ("✗", "✗"), "+ Realizable ID": ("✓", "✗"), "Social-WM": ("✓", "✓")}
+LATENT_KEYS = ("R2_x", "R2_y", "R2_yaw", "err_at_min_m", "regret_m")
+SEP = "‖"
+PER_STAGE_REPORTS = [("collect.md", "01 data collection"), ("encode_cache.md", "02 frozen-encoder cache"),
+                     ("wm.md", "03 world model and residual diagnostic"), ("cvae.md", "04 CVAE proposer"),
+                     ("eval_final_position.md", "05 closed loop, final position"),
+                     ("eval_position_subgoal.md", "05 closed loop, position subgoal"),
+                     ("eval_transfer_final_position.md", "05 closed loop, zero-shot transfer"),
+                     ("eval_image_subgoal.md", "06 closed loop, image subgoal"),
+                     ("eval_final_image.md", "06 closed loop, final image"),
+                     ("ablations.md", "07 ablations"), ("bench.md", "benchmarks (`make bench`)"),
+                     ("bench_planner.md", "planning-latency benchmark (`make bench-planner`)")]
+EXISTING_FIGURES = [("wm_loss_curves.png", "world-model training curves (stage 03)"),
+                    ("wm_roc.png", "residual ROC, observed and imagined transitions (stage 03)"),
+                    ("wm_residual_hist.png", "residual histograms, blocked vs free (stage 03)"),
+                    ("cvae_loss_curves.png", "CVAE training curves (stage 04)"),
+                    ("cvae_samples.png", "CVAE sampled chunks on held-out contexts (stage 04)"),
+                    ("collect_frames.png", "egocentric frames of one collected episode (stage 01)"),
+                    ("eval_final_position_topdown.png", "closed-loop episodes, final position (stage 05)"),
+                    ("eval_transfer_final_position_topdown.png", "closed-loop episodes, transfer family (stage 05)")]
+
+
+# ------------------------------------------------------------------------------------------------
+# reading artifacts
+# ------------------------------------------------------------------------------------------------
+def need(path: Path, what: str, stage: str) -> Path:
+    """The path of a required artifact, or ArtifactError naming it and the stage that writes it."""
+    if not Path(path).is_file():
+        raise ArtifactError(f"{path}: missing {what}; run stage {STAGES.get(stage, stage)}")
+    return Path(path)
+
+
+def read_required(path: Path, what: str, stage: str, keys: tuple = ()) -> dict:
+    data = io.read_json(need(path, what, stage), what)
+    missing = [k for k in keys if k not in data]
+    if missing:
+        raise ArtifactError(f"{path}: {what} lacks {missing}; rerun stage {STAGES.get(stage, stage)}")
+    return data
+
+
+def read_metrics(path: Path, stage: str) -> dict:
+    return read_required(path, "evaluation metrics", stage, ("episodes", "SR", "SPL", "PSC", "H-Coll", "ci95"))
+
+
+def read_optional(path: Path) -> dict | None:
+    return io.read_json(path, "file") if Path(path).is_file() else None
+
+
+def load_ablations(root: Path) -> dict[str, dict | None]:
+    """{name: {"rows": ..., "meta": ...} or None when stage 07 has not written it}."""
+    out = {}
+    for name in ("planners", "realizable_id", "latent", "goals"):
+        rows = read_optional(root / "ablations" / f"{name}.json")
+        out[name] = None if rows is None else {"rows": rows, "meta": read_optional(root / "ablations" / f"{name}.meta.json") or {}}
+    return out
+
+
+# ------------------------------------------------------------------------------------------------
+# cells and tables
+# ------------------------------------------------------------------------------------------------
+def pct(x) -> str:
+    return "-" if x is None else f"{100 * x:.1f}"
+
+
+def rate_cell(m: dict, key: str) -> str:
+    """'48.0 [38.0, 58.0]': a rate in percent with its 95% interval (or without one if absent)."""
+    if m.get(key) is None:
+        return "-"
+    ci = (m.get("ci95") or {}).get(key)
+    return f"{pct(m[key])} [{pct(ci[0])}, {pct(ci[1])}]" if ci else pct(m[key])
+
+
+def value_cell(m: dict, key: str, digits: int = 3) -> str:
+    v = m.get(key)
+    if v is None:
+        return "-"
+    ci = (m.get("ci95") or {}).get(key)
+    return f"{v:.{digits}f} [{ci[0]:.{digits}f}, {ci[1]:.{digits}f}]" if ci else f"{v:.{digits}f}"
+
+
+def latency_cell(m: dict) -> str:
+    lat = m.get("latency_ms") or {}
+    if lat.get("median") is None:
+        return "-"
+    return f"{lat['median']:.1f} / {lat['p95']:.1f}" if lat.get("p95") is not None else f"{lat['median']:.1f}"
+
+
+def paper_cells(values, digits=2) -> list[str]:
+    """The paper's numbers as printed: `digits` decimals (one int for all, or one per column)."""
+    digits = [digits] * len(values) if isinstance(digits, int) else digits
+    return [f"{v:.{d}f}" if isinstance(v, (int, float)) else str(v) for v, d in zip(values, digits)]
+
+
+def compare_table(first: list[str], ours: list[str], paper: list[str], rows: list[tuple[list, list, list]]) -> str:
+    """Markdown table: label columns, our columns, the `‖` separator, then 'paper: ...' columns."""
+    header = first + ours + [SEP] + [f"paper: {c}" for c in paper]
+    return md_table(header, [[*a, *b, SEP, *c] for a, b, c in rows])
+
+
+def not_run(n: int) -> list[str]:
+    return ["not run"] + ["-"] * (n - 1)
+
+
+# ------------------------------------------------------------------------------------------------
+# the README's sections
+# ------------------------------------------------------------------------------------------------
+def main_results_tables(root: Path, methods: tuple[str, ...], transfer: bool) -> tuple[list[str], dict]:
+    pn = paper_numbers()["main_results"]
+    cols = ["SR %", "SPL %", "PSC %", "H-Coll %"]
+    ours_cols = ["episodes", "SR %", "SPL %", "PSC %", "H-Coll %", "timeout %"]
+    lines, used = [], {}
+    for family, base, group, label in (("home", "eval", "social_hm3d", "Social-HM3D"),
+                                       ("transfer", "eval_transfer", "social_mp3d", "Social-MP3D")):
+        if family == "transfer" and not transfer:
+            lines += [f"### Zero-shot transfer family (stands for {label})", "",
+                      "not run: `eval.transfer_episodes` is 0 in this profile.", ""]
+            continue
+        metrics = {m: read_metrics(root / base / "final_position" / m / "metrics.json", "eval_position") for m in methods}
+        used[family] = metrics
+        rows = []
+        for key, name in PAPER_MAIN_ROWS.items():
+            m = metrics.get(key)
+            ours = [m["episodes"], *(rate_cell(m, k) for k in RATES)] if m else \
+                (["not run"] + ["-"] * 5 if key in ("astar", "orca", "social_wm") else ["not reimplemented"] + ["-"] * 5)
+            rows.append(([name], ours, paper_cells(pn[group][key])))
+        title = ("Home family (stands for Social-HM3D; test split)" if family == "home"
+                 else "Zero-shot transfer family (stands for Social-MP3D; never trained on)")
+        lines += [f"### {title}", "",
+                  f"Left of {SEP}: ours, this run, position goal (`final_position`), 95% bootstrap intervals over "
+                  f"episodes. Right of {SEP}: the paper's published numbers (Habitat 3.0, {label}), for reference only.", "",
+                  compare_table(["method"], ours_cols, cols, rows), ""]
+    return lines, used
+
+
+def goal_table(root: Path, abl: dict | None) -> list[str]:
+    pn = paper_numbers()["goal_settings"]
+    rows = []
+    if abl is not None:
+        source = f"`ablations/goals.json` (stage 07; {_meta_line(abl['meta'])})"
+        get = lambda goal: abl["rows"].get(GOALS[goal])
+    else:
+        source = "`eval/<goal>/social_wm/metrics.json` (stages 05 and 06)"
+        get = lambda goal: read_metrics(root / "eval" / goal / "social_wm" / "metrics.json", GOAL_STAGE[goal])
+    for goal, name in GOALS.items():
+        m = get(goal)
+        ours = [m["episodes"], *(rate_cell(m, k) for k in RATES)] if m else not_run(6)
+        rows.append(([name], ours, paper_cells(pn[goal])))
+    return [f"Social-WM, home family, test split. Ours from {source}. Paper: Social-HM3D.", "",
+            compare_table(["goal guidance"], ["episodes", "SR %", "SPL %", "PSC %", "H-Coll %", "timeout %"],
+                          ["SR %", "SPL %", "PSC %", "H-Coll %"], rows), ""]
+
+
+def _meta_line(meta: dict) -> str:
+    parts = [f"{k} {meta[k]}" for k in ("goal", "episodes") if meta.get(k)]
+    return ", ".join(parts) or ("settings below" if meta.get("settings") else "no meta file")
+
+
+def _meta_notes(meta: dict) -> list[str]:
+    out = []
+    if meta.get("settings"):
+        out += ["Settings: " + "; ".join(f"{k} = {v}" for k, v in meta["settings"].items()) + ".", ""]
+    if meta.get("notes"):
+        out += [f"- {n}" for n in meta["notes"]] + [""]
+    return out
+
+
+def _not_run_line(root: Path, name: str) -> str:
+    return (f"**not run**: `{root.parent.name}/{root.name}/ablations/{name}.json` does not exist; run stage 07 "
+            f"(`make ablations PROFILE={root.name}`) to fill our columns.")
+
+
+def planners_table(root: Path, abl: dict | None) -> list[str]:
+    pn = paper_numbers()["planners"]
+    rows = []
+    for name in ("MPC", "CVAE", "Diffusion Policy"):
+        m = abl["rows"].get(name) if abl else None
+        ours = [m["episodes"], *(rate_cell(m, k) for k in ("SR", "SPL", "PSC", "H-Coll")), latency_cell(m)] if m \
+            else not_run(6)
+        rows.append(([name], ours, paper_cells(pn[name], [2, 2, 2, 2, 0])))
+    lines = ["Social-WM dynamics and safety evaluation fixed, the proposer / optimiser swapped; image-subgoal "
+             f"setting as in the paper. Paper latency on an {pn['latency_device']}.", ""]
+    lines += ([_not_run_line(root, "planners"), ""] if abl is None else [f"Ours: {_meta_line(abl['meta'])}.", ""])
+    lines += [compare_table(["planner"], ["episodes", "SR %", "SPL %", "PSC %", "H-Coll %", "latency ms (median / p95)"],
+                            ["SR %", "SPL %", "PSC %", "H-Coll %", "latency ms"], rows), ""]
+    return lines + (_meta_notes(abl["meta"]) if abl else [])
+
+
+def realizable_table(root: Path, abl: dict | None, diagnostic: dict) -> list[str]:
+    pn = paper_numbers()["realizable_id"]
+    rows = []
+    for name, (lid, safety) in ID_ROWS.items():
+        m = abl["rows"].get(name) if abl else None
+        ours = [m["episodes"], *(rate_cell(m, k) for k in ("SR", "SPL", "PSC", "H-Coll"))] if m else not_run(5)
+        rows.append(([name, lid, safety], ours, paper_cells(pn[name])))
+    lines = ["Image-subgoal setting, MPC planner (as in the paper).", ""]
+    lines += ([_not_run_line(root, "realizable_id"), ""] if abl is None else [f"Ours: {_meta_line(abl['meta'])}.", ""])
+    lines += [compare_table(["variant", "L_id", "safety eval."], ["episodes", "SR %", "SPL %", "PSC %", "H-Coll %"],
+                            ["SR %", "SPL %", "PSC %", "H-Coll %"], rows), ""]
+    lines += _meta_notes(abl["meta"]) if abl else []
+    variants = diagnostic.get("variants") or {}
+    if variants:
+        lines += ["Transition level (stage 03, held-out episodes; no paper counterpart): AUROC of the residual, "
+                  "blocked vs free: " + "; ".join(
+                      f"`{v}` observed {_f(x.get('auroc', {}).get('all'))}, imagined {_f(x.get('imagined_auroc'))}"
+                      for v, x in variants.items()) + ". Details in [wm.md](wm.md).", ""]
+    return lines
+
+
+def _f(x, digits=3) -> str:
+    return "-" if x is None else f"{x:.{digits}f}"
+
+
+def residual_table(diagnostic: dict, interval: dict | None) -> list[str]:
+    res = paper_numbers()["residual"]
+    d = diagnostic
+    rows = []
+    for name in ("all", "easy", "hard"):
+        sub = {"blocked": d["resid_blocked_mean"], "free": d["resid_free_mean"]} if name == "all" \
+            else (d.get("subset_resid_mean") or {}).get(name, {})
+        auroc = _f(d["auroc"].get(name))
+        if name == "all" and interval and interval.get("ci95"):
+            auroc += f" [{interval['ci95'][0]:.3f}, {interval['ci95'][1]:.3f}]"
+        frac = (d.get("blocked_fraction") or {}).get(name)
+        rows.append(([name.capitalize()], [_f(frac), _f(sub.get("blocked"), 2), _f(sub.get("free"), 2), auroc],
+                     [f"{res['blocked_fraction'][name]:.3f}", *paper_cells(res[name], [2, 2, 3])]))
+    lines = [f"`train_wm/diagnostic.json`: {d['n_transitions']} observed transitions of {d['n_episodes']} held-out "
+             f"episodes (ours) vs 22,512 of 584 (paper). Residual = ||a - I(z_t, z_t+1 - z_t)||_xy in normalised action "
+             "units (each axis's bounds mapped to [-1, 1]; the paper does not state its units).", "",
+             compare_table(["subset"], ["blocked frac.", "blocked resid.", "free resid.", "AUROC"],
+                           ["blocked frac.", "blocked resid.", "free resid.", "AUROC"], rows), "",
+             f"ID-model MAE on free transitions: ours {_f(d['id_mae_free'])} ‖ paper: {res['id_mae_free']:.2f}. "
+             f"Subsets: {d.get('subsets', 'see wm.md')}.", ""]
+    if interval:
+        lines += [f"AUROC interval: 95% percentile bootstrap over held-out episodes ({interval['n_boot']} resamples) of "
+                  f"the residuals recomputed by this stage from the `social_wm` checkpoint and the val cache "
+                  f"(recomputed AUROC {_f(interval['auroc'])}"
+                  + ("" if interval["matches"] else "; **differs from diagnostic.json**, which the table shows") + ").", ""]
+    return lines
+
+
+def latent_table(root: Path, abl: dict | None) -> list[str]:
+    pn = paper_numbers()["latent"]
+    names = list(pn["columns"])
+    row_names = [r for r in pn if r != "columns"]
+    if abl:
+        row_names = [r for r in abl["rows"]] + [r for r in row_names if r not in abl["rows"]]
+    rows = []
+    for name in row_names:
+        m = abl["rows"].get(name) if abl else None
+        ours = [value_cell(m, k, 2 if k.startswith("R2") else 3) for k in LATENT_KEYS] if m else not_run(5)
+        ref = paper_cells(pn[name], [2, 2, 2, 3, 3]) if name in pn else ["-"] * len(names)
+        rows.append(([name], ours, ref))
+    lines = ["Pose decodability (R² of a probe predicting the relative motion of a frame pair) and latent goal "
+             "ranking (Err@Min, Regret in metres) on the same frame pairs.", ""]
+    lines += ([_not_run_line(root, "latent"), ""] if abl is None else [f"Ours: {_meta_line(abl['meta'])}.", ""])
+    lines += [compare_table(["representation"], ["R²_x", "R²_y", "R²_yaw", "Err@Min m", "Regret m"],
+                            ["R²_x", "R²_y", "R²_yaw", "Err@Min m", "Regret m"], rows), ""]
+    return lines + (_meta_notes(abl["meta"]) if abl else [])
+
+
+def setting_section(profile: str, run: dict, stats: dict, manifest: dict, wm_cfg: dict, wm_params: int,
+                    cvae: dict, sim_cfg, episodes: dict, tau: dict | None) -> list[str]:
+    data = paper_numbers()["data"]
+    cam = sim_cfg.camera
+    stage_rows = [[name, f"{sec:.0f}", f"{sec / 60:.1f}"] for name, sec in (run.get("stages") or {}).items()]
+    total = sum((run.get("stages") or {}).values())
+    stage_rows.append(["**total**", f"{total:.0f}", f"{total / 60:.1f}"])
+    enc = f"{manifest['encoder']} (frozen; `{manifest['weights']['file']}`, sha256 {manifest['weights']['sha256'][:12]}...)"
+    facts = [["profile", f"`{profile}`"], ["git commit", f"`{run.get('git_commit', 'unknown')}`"],
+             ["machine", run.get("machine", "unknown")], ["started / finished", f"{run.get('started')} / {run.get('finished')}"],
+             ["simulator", f"2D crowd world (pymunk physics, ORCA pedestrians, ray-cast egocentric RGB {cam.width}x{cam.height}, "
+                           f"{cam.hfov_deg:g} deg FOV), procedural floorplans"],
+             ["encoder", enc + f", {manifest['image_size']} px, {manifest['tokens']} tokens x {manifest['dim']} dims"],
+             ["world model", f"M={wm_cfg['tokens']} x D={wm_cfg['dim']}, {wm_cfg['layers']} layers, {wm_cfg['heads']} heads, "
+                             f"T={wm_cfg['history_len']}, H={wm_cfg['horizon_len']}; {wm_params / 1e6:.2f}M trainable parameters"],
+             ["CVAE proposer", f"{cvae.get('parameters', 0) / 1e6:.2f}M parameters, K={cvae.get('k')} in its evaluation"],
+             ["data (train + val)", f"{stats['episodes']} episodes, {stats['transitions']} transitions, "
+                                    f"{100 * stats['blocked_fraction']:.1f}% blocked, {stats['scenes']} scenes"],
+             ["test episodes", ", ".join(f"{k} {v}" for k, v in episodes.items())]]
+    if tau:
+        facts.append(["tau (admissibility)", f"{tau['tau']:.3f} ({tau.get('rule', '?')}; chunk AUROC {_f(tau.get('auroc_chunks'))})"])
+    diffs = [
+        f"**Simulator**: our 2D pymunk crowd world with ray-cast RGB at {cam.width}x{cam.height}, not Habitat 3.0 with "
+        "Social-HM3D / Social-MP3D scans and humanoid avatars; `home` stands for Social-HM3D, `transfer` (another floorplan "
+        "generator, textures and crowd density) for Social-MP3D.",
+        f"**Encoder**: frozen {manifest['encoder']} at {manifest['image_size']} px, not DINOv2 ViT-S/14 at 224 px "
+        "(DINOv2 weights cannot be downloaded here; see SPEC section 5).",
+        f"**Model scale**: world model D={wm_cfg['dim']}, {wm_cfg['layers']} layers, T={wm_cfg['history_len']}, "
+        f"H={wm_cfg['horizon_len']} ({wm_params / 1e6:.1f}M parameters) vs the paper's D=384, 6 layers, T=H=8 "
+        f"(~{paper_numbers()['efficiency']['params_m']['social_wm']}M).",
+        f"**Data**: {stats['episodes']} collected episodes / {stats['transitions']} transitions over {stats['scenes']} "
+        f"scenes vs the paper's {data['train_episodes']} / {data['transitions']} over {data['train_scenes']} training "
+        f"scenes; blocked {100 * stats['blocked_fraction']:.1f}% vs {data['blocked_fraction_pct']}%.",
+        "**Evaluation**: " + ", ".join(f"{v} {k}" for k, v in episodes.items()) + " fixed test episodes (the paper's "
+        "Social-HM3D / Social-MP3D test sets are larger); every rate has a 95% bootstrap interval over episodes.",
+        "**Baselines**: A* and ORCA follow the geodesic route; ORCA reads exact pedestrian states and our pedestrians "
+        "reciprocate, so it is far stronger here than in the paper. Habitat-official, Falcon and NavThinker are not "
+        "reimplemented (their rows show the paper's numbers only).",
+    ]
+    return (["## Setting", "", md_table(["", "value"], facts), "",
+             "Wall time of each stage's last run (`run.json`; this report stage itself is added after it finishes):", "",
+             md_table(["stage", "seconds", "minutes"], stage_rows), "",
+             "### How this setting differs from the paper's", ""] + [f"- {d}" for d in diffs] + [""])
+
+
+# ------------------------------------------------------------------------------------------------
+# the whole README
+# ------------------------------------------------------------------------------------------------
+def build_report(artifacts_root, report_dir, sim_cfg, eval_cfg, cfg: ReportConfig, profile: str, log=None) -> dict:
+    """Write report_dir/README.md (+ figures/report_*.png, videos/*.gif); returns a summary with the
+    files written (paths relative to report_dir) and the wall seconds."""
+    import torch
+
+    from socialwm.report import qualitative as q
+    from socialwm.wm.model import load_world_model
+
+    t0 = time.perf_counter()
+    root, report_dir = Path(artifacts_root), Path(report_dir)
+    fig_dir, vid_dir = report_dir / "figures", report_dir / "videos"
+    say = log.info if log else (lambda *a: None)
+    methods = tuple(eval_cfg.methods)
+    transfer = eval_cfg.transfer_episodes > 0
+
+    # required inputs first, so that a missing one fails before anything is written
+    stats = read_required(root / "collect" / "stats.json", "collect stats", "collect",
+                          ("episodes", "transitions", "blocked_fraction", "scenes"))
+    manifest = read_required(root / "encode_cache" / "manifest.json", "encode-cache manifest", "encode_cache",
+                             ("encoder", "weights", "tokens", "dim", "image_size"))
+    diagnostic = read_required(root / "train_wm" / "diagnostic.json", "residual diagnostic", "train_wm",
+                               ("auroc", "resid_blocked_mean", "resid_free_mean", "id_mae_free", "n_transitions",
+                                "n_episodes"))
+    wm_path = need(root / "train_wm" / "social_wm" / "model.pt", "world-model checkpoint", "train_wm")
+    cvae = read_required(root / "train_cvae" / "summary.json", "CVAE summary", "train_cvae")
+    run = read_required(report_dir / "run.json", "run record (every stage writes it)", "collect", ("stages",))
+    for goal in GOALS:
+        read_metrics(root / "eval" / goal / "social_wm" / "metrics.json", GOAL_STAGE[goal])
+    for m in methods:
+        read_metrics(root / "eval" / "final_position" / m / "metrics.json", "eval_position")
+    if "social_wm" not in methods:
+        raise ArtifactError("eval.methods lacks social_wm: the report needs its closed-loop runs (stage 05)")
+    ablations = load_ablations(root)
+    tau = read_optional(root / "eval" / "planner_calibration.json")
+    bench_planner = read_optional(report_dir / "bench_planner.json")
+    written: list[str] = []
+
+    torch.set_num_threads(1)
+    wm = load_world_model(wm_path)
+    wm_params = sum(p.numel() for p in wm.parameters())
+    main_lines, main_metrics = main_results_tables(root, methods, transfer)
+    episodes = {"home": main_metrics["home"]["social_wm"]["episodes"]}
+    if transfer:
+        episodes["transfer"] = main_metrics["transfer"]["social_wm"]["episodes"]
+
+    # held-out latents: the qualitative figure and the residual-AUROC interval
+    say("encoding the val split with the social_wm projector")
+    held = q.HeldOut(wm, root / "collect", root / "encode_cache")
+    interval = None
+    if cfg.ci_bootstrap:
+        resid, blocked, ep = held.observed_residuals()
+        point, ci = q.auroc_interval(resid, blocked, ep, cfg.ci_bootstrap)
+        interval = dict(auroc=point, ci95=ci, n_boot=cfg.ci_bootstrap,
+                        matches=point is not None and diagnostic["auroc"].get("all") is not None
+                        and abs(point - diagnostic["auroc"]["all"]) < 5e-3)
+    qual_lines = []
+    windows = q.pick_blocked_windows(held, cfg.qualitative_examples, sim_cfg.gate.distance_m) if cfg.qualitative_examples else []
+    if windows:
+        name, examples = q.realizable_figure(held, windows, sim_cfg, fig_dir / "report_realizable.png", cfg.figure_dpi,
+                                             cfg.neighbour_pool_frames)
+        written.append(f"figures/{name}")
+        qual_lines += [
+            "### Nominal vs realizable futures (paper Fig. \"qualitative\")", "",
+            f"Held-out (val split) windows where the collection's keep-out gate cut the robot's chunk near a pedestrian "
+            f"(rule: the pedestrian is outside the keep-out at the start and within 1.5 m; most gate-cut steps in the "
+            f"H={wm.cfg.horizon_len} chunk first, then the longest nominal translation; one window per episode). "
+            "Left: the recorded nominal chunk (solid purple) and the realizable motion the ID head infers from the "
+            "world model's *imagined* transitions (dashed orange), both integrated with `integrate_chunk` from the robot's "
+            "pose (black circle); black dotted: what the robot actually did; yellow disc: the pedestrian's collision "
+            f"radius ({sim_cfg.episode.collision_dist_m} m), dashed ring: the gate distance ({sim_cfg.gate.distance_m} m). "
+            "Right, top: the recorded future frames; bottom: the val frame (from another episode) whose latent is "
+            "nearest to each imagined latent (L2 after the projector). The paper proposes the chunk with the CVAE; "
+            "we use the recorded chunk so that its true outcome is known.", "",
+            f"![nominal vs realizable](figures/{name})", "",
+            md_table(["window", "gate-cut steps", "mean residual (normalised)", "nominal end-point shift [m]",
+                      "realizable end-point shift [m]", "actual end-point shift [m]"],
+                     [[f"val episode {ex['episode']} ({ex['scene']}), step {ex['step']}", int(ex["blocked"].sum()),
+                       f"{ex['resid'].mean():.2f}",
+                       f"{np.linalg.norm(ex['nominal_xy'][-1, :2] - ex['nominal_xy'][0, :2]):.2f}",
+                       f"{np.linalg.norm(ex['realizable_xy'][-1, :2] - ex['realizable_xy'][0, :2]):.2f}",
+                       f"{np.linalg.norm(ex['actual'][-1, :2] - ex['actual'][0, :2]):.2f}"] for ex in examples]), ""]
+    elif cfg.qualitative_examples:
+        qual_lines += ["No held-out window with a gate-cut step near a pedestrian: the nominal-vs-realizable figure "
+                       "is skipped.", ""]
+
+    # closed loop: comparison, failure, videos
+    eval_dirs = {m: root / "eval" / "final_position" / m for m in methods}
+    eid, rule = q.pick_comparison_episode(eval_dirs)
+    name = q.comparison_figure(eval_dirs, eid, sim_cfg, fig_dir / "report_closed_loop.png", cfg.figure_dpi)
+    written.append(f"figures/{name}")
+    qual_lines += ["### Closed loop near a pedestrian (paper Fig. \"qualitative comparison\")", "",
+                   f"Test episode `{eid}` (final position goal), every method on the same episode. Rule: {rule}. "
+                   "Right: each robot's distance to the nearest pedestrian over the episode.", "",
+                   f"![closed-loop comparison](figures/{name})", ""]
+    fail_id = q.pick_failure_episode(eval_dirs["social_wm"])
+    fail_facts = None
+    if fail_id:
+        name, fail_facts = q.failure_figure(eval_dirs["social_wm"], fail_id, sim_cfg, fig_dir / "report_failure.png",
+                                            cfg.figure_dpi)
+        written.append(f"figures/{name}")
+        f = fail_facts
+        qual_lines += ["### A failure case: Social-WM timeout", "",
+                       f"The Social-WM timeout with the most steps without an admissible candidate (rule). Episode "
+                       f"`{fail_id}`: {f['steps']} steps, waited {f['waits']}, wall contact at {f['wall_contact_steps']} "
+                       f"steps, {f['path_length_m']:.1f} m travelled for a {f['geodesic_m']:.1f} m geodesic, ended "
+                       f"{f['final_goal_distance_m']:.2f} m from the goal; closest pedestrian "
+                       f"{_f(f['min_human_distance_m'], 2)} m ({f['n_humans']} pedestrians)"
+                       + (f"; in wall contact at {100 * f['wall_contact_steps'] / f['steps']:.0f}% of its steps, so this "
+                          "blockage is the walls', not the pedestrians'." if f['wall_contact_steps'] > 5 * max(f['waits'], 1)
+                          else "."), "",
+                       f"![failure case](figures/{name})", ""]
+    else:
+        qual_lines += ["### A failure case", "", "Social-WM had no timeout on the final-position test episodes.", ""]
+
+    videos = []
+    if cfg.videos:
+        # the comparison episode by Social-WM and by A*, the failure case, then the other methods
+        plan = [("social_wm", eid)] + [("astar", eid)] * ("astar" in methods) + [("social_wm", fail_id)] * bool(fail_id)
+        plan += [(m, eid) for m in methods if (m, eid) not in plan]
+        for method, e in plan[:cfg.videos]:
+            log_ = q.load_log(eval_dirs[method] / "episodes" / f"{e}.npz")
+            facts = q.episode_gif(log_, sim_cfg, vid_dir / f"{method}_{e}.gif", f"{LABELS.get(method, method)}: {e} "
+                                  f"({q.outcome(log_)})", cfg.video_fps, cfg.video_max_frames, cfg.video_size_px,
+                                  q.COLOURS.get(method, "tab:purple"))
+            videos.append({**facts, "method": method, "episode": e, "outcome": q.outcome(log_)})
+            written.append(f"videos/{facts['file']}")
+
+    # latency
+    def bar(label: str, m: dict) -> tuple[str, float, float | None]:
+        lat = m.get("latency_ms") or {}
+        return label, lat.get("median") or 0.0, lat.get("p95")
+
+    groups = [(f"ours, closed loop, {run.get('machine', '?').split(' (')[0]}",
+               [bar("Social-WM (CVAE proposer)" if m == "social_wm" else LABELS.get(m, m), mm)
+                for m, mm in main_metrics["home"].items()], False)]
+    if ablations["planners"]:
+        groups.append(("ours, planners ablation", [bar(n, r) for n, r in ablations["planners"]["rows"].items()], False))
+    if bench_planner:
+        groups.append(("ours, make bench-planner (idle)", [(f"Social-WM, {r['threads']} thread(s)", r["median_ms"],
+                                                             r.get("p95_ms")) for r in bench_planner["planner"]["rows"]],
+                       False))
+    eff = paper_numbers()["efficiency"]
+    groups.append((f"paper, {eff['device']}", [(n, float(v), None) for n, v in eff["latency_ms"].items()], True))
+    lat_name = q.latency_figure(groups, fig_dir / "report_latency.png", cfg.figure_dpi)
+    written.append(f"figures/{lat_name}")
+
+    # assemble
+    lines = [f"# Social-WM, reproduced: report (profile `{profile}`)", "",
+             "Generated by stage 08 (`stages/08_report.py`) from this profile's artifacts; every number below is read "
+             "from them at run time. The paper's published numbers (from `socialwm/report/paper_numbers.yaml`) are "
+             f"always in a separate column group, right of the `{SEP}` column and headed `paper:`. They were measured "
+             "in Habitat 3.0 on a different scale, so compare trends, not values.", ""]
+    lines += setting_section(profile, run, stats, manifest, wm.describe()["config"], wm_params, cvae, sim_cfg, episodes, tau)
+    index = [f"- [{title}]({fname})" for fname, title in PER_STAGE_REPORTS if (report_dir / fname).is_file()]
+    missing = [title for fname, title in PER_STAGE_REPORTS if not (report_dir / fname).is_file()]
+    lines += ["## Per-stage reports", ""] + index + ([f"- not written: {', '.join(missing)}"] if missing else []) + [""]
+    lines += ["## Main results (paper Table \"main results\")", ""] + main_lines
+    lines += ["## Goal settings (paper Table \"goal settings\")", ""] + goal_table(root, ablations["goals"])
+    lines += ["## Planners (paper Table \"planners\")", ""] + planners_table(root, ablations["planners"])
+    lines += ["## Realizable-action learning (paper Table \"realizable-action learning\")", ""] + \
+        realizable_table(root, ablations["realizable_id"], diagnostic)
+    lines += ["## Residual diagnostic (paper Table \"residual\")", ""] + residual_table(diagnostic, interval)
+    lines += ["## Latent representation (paper Table \"latent representation\")", ""] + latent_table(root, ablations["latent"])
+    lines += ["## Latency", "",
+              "Per planning step, observation encoding included. Closed loop: measured inside the evaluation workers "
+              f"(one thread each, all cores busy). Hatched: the paper's ({eff['device']} GPU), not comparable hardware.", "",
+              f"![latency](figures/{lat_name})", ""]
+    lines += ["## Qualitative results", ""] + qual_lines
+    if videos:
+        lines += ["## Videos", "", "Top-down replays of the episode logs (robot disc and heading, path so far, pedestrians "
+                  f"with their {sim_cfg.episode.collision_dist_m} m collision circles, goal star); up to "
+                  f"{cfg.video_max_frames} frames at {cfg.video_fps} fps, longer episodes subsampled.", ""]
+        lines += [f"- {LABELS.get(v['method'], v['method'])}, `{v['episode']}` ({v['outcome']}, {v['steps']} steps): "
+                  f"![{v['method']} {v['episode']}](videos/{v['file']})" for v in videos] + [""]
+    figs = [f"- [{title}](figures/{fname})" for fname, title in EXISTING_FIGURES if (fig_dir / fname).is_file()]
+    if figs:
+        lines += ["## More figures (written by the earlier stages)", ""] + figs + [""]
+    io.write_text(report_dir / "README.md", "\n".join(lines))
+    written.insert(0, "README.md")
+    seconds = time.perf_counter() - t0
+    return {"files": written, "seconds": round(seconds, 2), "comparison_episode": eid, "failure_episode": fail_id,
+            "ablations": {k: v is not None for k, v in ablations.items()}, "videos": videos,
+            "residual_auroc_interval": interval, "qualitative_windows": [list(map(int, w)) for w in windows]}

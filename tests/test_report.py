@@ -1,0 +1,202 @@
+"""Stage 08's README, on the test profile's artifacts: our numbers are the artifacts' numbers, the paper's
+sit in their own column group, missing ablations say "not run", present ones render, and a missing
+required artifact is one clear error.
+
+Artifacts: the session's test-profile chain (the `chain` fixture of tests/conftest.py, shared with
+test_pipeline). The artifacts are only read; the report is written into tmp_path.
+"""
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+from socialwm.config import load_params
+from socialwm.errors import ArtifactError
+from socialwm.report.config import ReportConfig
+from socialwm.report.paper import paper_numbers
+from socialwm.report.readme import SEP, build_report
+
+ROOT = Path(__file__).resolve().parent.parent
+PARAMS = load_params(ROOT / "params.yaml", "test")
+NEEDED = ("collect/stats.json", "encode_cache/manifest.json", "train_wm/diagnostic.json", "train_wm/social_wm/model.pt",
+          "train_cvae/summary.json", "eval/final_position/social_wm/metrics.json", "eval/final_image/social_wm/metrics.json",
+          "eval/image_subgoal/social_wm/metrics.json", "eval/position_subgoal/social_wm/metrics.json",
+          "eval_transfer/final_position/social_wm/metrics.json")
+FAST = ReportConfig(videos=1, video_max_frames=12, video_size_px=160, figure_dpi=50, qualitative_examples=1,
+                    ci_bootstrap=20)
+BARE = ReportConfig(videos=0, qualitative_examples=0, ci_bootstrap=0, figure_dpi=40)
+
+
+@pytest.fixture(scope="module")
+def tree(chain):
+    """(artifacts root, reports dir) of the session's test-profile chain (tests/conftest.py)."""
+    tmp, _, _ = chain
+    return tmp / "artifacts" / "test", tmp / "reports" / "test"
+
+
+def linked_root(src: Path, dst: Path, skip: tuple[str, ...] = ()) -> Path:
+    """An artifacts root of symlinks to src's stage folders (so tests can add or hide files)."""
+    dst.mkdir(parents=True)
+    for child in src.iterdir():
+        if child.name not in skip:
+            (dst / child.name).symlink_to(child.resolve())
+    return dst
+
+
+def fresh_reports(rep: Path, dst: Path) -> Path:
+    shutil.copytree(rep, dst, ignore=shutil.ignore_patterns("README.md", "videos"))
+    return dst
+
+
+def build(root: Path, report_dir: Path, cfg: ReportConfig) -> str:
+    build_report(root, report_dir, PARAMS["sim"], PARAMS["eval"], cfg, "test")
+    return (report_dir / "README.md").read_text()
+
+
+def tables(text: str) -> dict[str, list[list[str]]]:
+    """{the heading above it: rows (header first) of cells} for every markdown table with a `‖` column."""
+    out, heading, rows = {}, None, []
+    for line in text.splitlines() + [""]:
+        if line.startswith("#"):
+            heading = line.lstrip("# ").strip()
+        if line.startswith("|"):
+            if not line.startswith("|---"):
+                rows.append([c.strip() for c in line.strip().strip("|").split("|")])
+        elif rows:
+            if SEP in rows[0]:
+                out[heading] = rows
+            rows = []
+    return out
+
+
+def row(table: list[list[str]], name: str) -> dict[str, str]:
+    header = table[0]
+    for r in table[1:]:
+        if r[0] == name:
+            return dict(zip(header, r))
+    raise AssertionError(f"no row {name!r} in {[r[0] for r in table[1:]]}")
+
+
+def expected_rate(metrics: dict, key: str) -> str:
+    lo, hi = metrics["ci95"][key]
+    return f"{100 * metrics[key]:.1f} [{100 * lo:.1f}, {100 * hi:.1f}]"
+
+
+@pytest.fixture(scope="module")
+def readme(tree, tmp_path_factory):
+    art, rep = tree
+    out = fresh_reports(rep, tmp_path_factory.mktemp("report") / "reports")
+    return build(art, out, FAST), out
+
+
+def test_the_tables_hold_the_numbers_of_the_metrics_files(tree, readme):
+    art, _ = tree
+    text, _ = readme
+    tabs = tables(text)
+    home = tabs["Home family (stands for Social-HM3D; test split)"]
+    transfer = tabs["Zero-shot transfer family (stands for Social-MP3D; never trained on)"]
+    labels = {"social_wm": "Social-WM", "astar": "A*", "orca": "ORCA"}
+    for method in PARAMS["eval"].methods:
+        for table, base in ((home, "eval"), (transfer, "eval_transfer")):
+            m = json.loads((art / base / "final_position" / method / "metrics.json").read_text())
+            r = row(table, labels[method])
+            assert r["episodes"] == str(m["episodes"])
+            for key in ("SR", "SPL", "PSC", "H-Coll", "timeout"):
+                assert r[f"{key} %"] == expected_rate(m, key), (method, base, key)
+    goals = tabs['Goal settings (paper Table "goal settings")']
+    for goal, name in (("final_image", "Final Image"), ("image_subgoal", "Image Subgoal"),
+                       ("final_position", "Final Position"), ("position_subgoal", "Position Subgoal")):
+        m = json.loads((art / "eval" / goal / "social_wm" / "metrics.json").read_text())
+        assert row(goals, name)["SR %"] == expected_rate(m, "SR")
+        assert row(goals, name)["H-Coll %"] == expected_rate(m, "H-Coll")
+    diag = json.loads((art / "train_wm" / "diagnostic.json").read_text())
+    res = row(tabs['Residual diagnostic (paper Table "residual")'], "All")
+    assert res["AUROC"].startswith(f"{diag['auroc']['all']:.3f}")
+
+
+def test_the_papers_numbers_sit_in_their_own_column_group(readme):
+    text, _ = readme
+    tabs = tables(text)
+    pn = paper_numbers()
+    home = tabs["Home family (stands for Social-HM3D; test split)"]
+    r = row(home, "Social-WM")
+    assert r["paper: SR %"] == f"{pn['main_results']['social_hm3d']['social_wm'][0]:.2f}"
+    assert r["paper: H-Coll %"] == f"{pn['main_results']['social_hm3d']['social_wm'][3]:.2f}"
+    for heading, table in tabs.items():
+        sep = table[0].index(SEP)
+        assert all(h.startswith("paper: ") for h in table[0][sep + 1:]), heading
+        assert not any(h.startswith("paper") for h in table[0][:sep]), heading
+        for cells in table[1:]:
+            assert cells[sep] == SEP
+    paper_values = {f"{v:.2f}" for v in pn["main_results"]["social_hm3d"]["social_wm"]}
+    ours = [c for cells in home[1:] for c in cells[:home[0].index(SEP)]]
+    assert not paper_values & set(ours)
+
+
+def test_missing_ablations_render_as_not_run(readme):
+    text, _ = readme
+    tabs = tables(text)
+    for heading, name in (('Planners (paper Table "planners")', "MPC"),
+                          ('Realizable-action learning (paper Table "realizable-action learning")', "Social-WM"),
+                          ('Latent representation (paper Table "latent representation")', "DINOv2-Patch")):
+        assert "not run" in row(tabs[heading], name).values(), heading
+    assert text.count("make ablations") >= 3
+
+
+def test_the_figures_and_videos_are_written_and_linked(readme):
+    text, out = readme
+    for name in ("report_closed_loop.png", "report_latency.png"):
+        assert (out / "figures" / name).stat().st_size > 0 and f"figures/{name}" in text
+    gifs = list((out / "videos").glob("*.gif"))
+    assert len(gifs) == 1 and f"videos/{gifs[0].name}" in text
+    assert "(collect.md)" in text and "(wm.md)" in text
+
+
+def test_ablation_files_render_in_their_tables(tree, tmp_path):
+    art, rep = tree
+    root = linked_root(art, tmp_path / "artifacts" / "test")
+    abl = root / "ablations"
+    abl.mkdir()
+
+    def rates(sr):
+        return {"episodes": 7, "SR": sr, "SPL": 0.1, "PSC": 0.9, "H-Coll": 0.2, "timeout": 0.3,
+                "ci95": {k: [0.0, 1.0] for k in ("SR", "SPL", "PSC", "H-Coll", "timeout")},
+                "latency_ms": {"median": 12.5, "p95": 20.0}}
+    (abl / "planners.json").write_text(json.dumps({"MPC": rates(0.11), "CVAE": rates(0.22), "Diffusion Policy": rates(0.33)}))
+    (abl / "planners.meta.json").write_text(json.dumps({"goal": "image_subgoal", "episodes": 7, "settings": {"mpc_iters": 3},
+                                                        "notes": ["a fake note"]}))
+    (abl / "realizable_id.json").write_text(json.dumps({"Latent WM": rates(0.44), "+ Realizable ID": rates(0.55),
+                                                        "Social-WM": rates(0.66)}))
+    (abl / "goals.json").write_text(json.dumps({n: rates(0.77) for n in ("Final Image", "Image Subgoal", "Final Position",
+                                                                         "Position Subgoal")}))
+    lat = {"R2_x": 0.5, "R2_y": 0.25, "R2_yaw": 0.75, "err_at_min_m": 0.4, "regret_m": 0.1,
+           "ci95": {"R2_x": [0.4, 0.6]}, "n_pairs": 10, "n_goals": 3}
+    (abl / "latent.json").write_text(json.dumps({"EfficientNet-Lite0-Patch": lat, "LeWM-CLS": lat}))
+    text = build(root, fresh_reports(rep, tmp_path / "reports"), BARE)
+    tabs = tables(text)
+    plan = row(tabs['Planners (paper Table "planners")'], "Diffusion Policy")
+    assert plan["SR %"] == "33.0 [0.0, 100.0]" and plan["latency ms (median / p95)"] == "12.5 / 20.0"
+    assert plan["paper: latency ms"] == "126"
+    assert "a fake note" in text and "mpc_iters = 3" in text
+    assert row(tabs['Realizable-action learning (paper Table "realizable-action learning")'], "+ Realizable ID")["SR %"] \
+        == "55.0 [0.0, 100.0]"
+    assert row(tabs['Goal settings (paper Table "goal settings")'], "Final Position")["SR %"] == "77.0 [0.0, 100.0]"
+    latent = tabs['Latent representation (paper Table "latent representation")']
+    eff = row(latent, "EfficientNet-Lite0-Patch")
+    assert eff["R²_x"] == "0.50 [0.40, 0.60]" and eff["Err@Min m"] == "0.400" and eff["paper: R²_x"] == "-"
+    assert row(latent, "DINOv2-Patch")["R²_x"] == "not run"      # the paper's row we did not measure
+    assert "ablations/planners.json` does not exist" not in text
+
+
+def test_a_missing_required_artifact_is_one_clear_error(tree, tmp_path):
+    art, rep = tree
+    root = linked_root(art, tmp_path / "artifacts" / "test", skip=("train_wm",))
+    (root / "train_wm").mkdir()
+    (root / "train_wm" / "social_wm").symlink_to((art / "train_wm" / "social_wm").resolve())
+    out = fresh_reports(rep, tmp_path / "reports")
+    with pytest.raises(ArtifactError) as err:
+        build(root, out, BARE)
+    message = str(err.value)
+    assert "diagnostic.json" in message and "make train_wm" in message and "\n" not in message
+    assert not (out / "README.md").exists()
