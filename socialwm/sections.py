@@ -16,7 +16,7 @@ STAGE_SECTIONS: dict[str, tuple[str, ...]] = {
     "eval_position": ("sim", "encoder", "planner", "eval"),
     "eval_image_subgoal": ("sim", "encoder", "planner", "eval"),
     "ablations": ("sim", "encoder", "planner", "eval", "ablations", "diffusion", "train_diffusion", "latent_ablation"),
-    "report": ("sim", "eval", "report"),
+    "report": ("sim", "planner", "eval", "report"),
 }
 
 

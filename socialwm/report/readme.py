@@ -290,7 +290,7 @@ def latent_table(root: Path, abl: dict | None) -> list[str]:
 
 
 def setting_section(profile: str, run: dict, stats: dict, manifest: dict, wm_cfg: dict, wm_params: int,
-                    cvae: dict, sim_cfg, episodes: dict, tau: dict | None) -> list[str]:
+                    cvae: dict, sim_cfg, episodes: dict, tau: dict | None, planner_cfg=None) -> list[str]:
     data = paper_numbers()["data"]
     cam = sim_cfg.camera
     stage_rows = [[name, f"{sec:.0f}", f"{sec / 60:.1f}"] for name, sec in (run.get("stages") or {}).items()]
@@ -328,6 +328,17 @@ def setting_section(profile: str, run: dict, stats: dict, manifest: dict, wm_cfg
         "reciprocate, so it is far stronger here than in the paper. Habitat-official, Falcon and NavThinker are not "
         "reimplemented (their rows show the paper's numbers only).",
     ]
+    if planner_cfg is not None:
+        p = planner_cfg
+        diffs.append(
+            f"**Planner**: K={p.candidates} CVAE chunks, prior temperature {p.proposal_temperature:g}"
+            + (" (the paper samples the plain prior)" if p.proposal_temperature != 1 else "")
+            + f"; c_safe residual `{p.safety_metric}`"
+            + (" (each axis scaled by the ID head's predicted std; the paper's plain xy norm is `xy`)"
+               if p.safety_metric != "xy" else "")
+            + f"; position goals' distance `{p.position_distance}`"
+            + (" (on the scene map, walls only; the paper's eq. 9 is Euclidean)" if p.position_distance != "euclidean"
+               else "") + ".")
     return (["## Setting", "", md_table(["", "value"], facts), "",
              "Wall time of each stage's last run (`run.json`; this report stage itself is added after it finishes):", "",
              md_table(["stage", "seconds", "minutes"], stage_rows), "",
@@ -337,7 +348,8 @@ def setting_section(profile: str, run: dict, stats: dict, manifest: dict, wm_cfg
 # ------------------------------------------------------------------------------------------------
 # the whole README
 # ------------------------------------------------------------------------------------------------
-def build_report(artifacts_root, report_dir, sim_cfg, eval_cfg, cfg: ReportConfig, profile: str, log=None) -> dict:
+def build_report(artifacts_root, report_dir, sim_cfg, eval_cfg, cfg: ReportConfig, profile: str, log=None,
+                 planner_cfg=None) -> dict:
     """Write report_dir/README.md (+ figures/report_*.png, videos/*.gif); returns a summary with the
     files written (paths relative to report_dir) and the wall seconds."""
     import torch
@@ -475,7 +487,7 @@ def build_report(artifacts_root, report_dir, sim_cfg, eval_cfg, cfg: ReportConfi
     if ablations["planners"]:
         groups.append(("ours, planners ablation", [bar(n, r) for n, r in ablations["planners"]["rows"].items()], False))
     if bench_planner:
-        groups.append(("ours, make bench-planner (idle)", [(f"Social-WM, {r['threads']} thread(s)", r["median_ms"],
+        groups.append(("ours, make bench-planner (idle)", [(f"{r.get('planner', 'CVAE')}, {r['threads']} thread(s)", r["median_ms"],
                                                              r.get("p95_ms")) for r in bench_planner["planner"]["rows"]],
                        False))
     eff = paper_numbers()["efficiency"]
@@ -489,7 +501,8 @@ def build_report(artifacts_root, report_dir, sim_cfg, eval_cfg, cfg: ReportConfi
              "from them at run time. The paper's published numbers (from `socialwm/report/paper_numbers.yaml`) are "
              f"always in a separate column group, right of the `{SEP}` column and headed `paper:`. They were measured "
              "in Habitat 3.0 on a different scale, so compare trends, not values.", ""]
-    lines += setting_section(profile, run, stats, manifest, wm.describe()["config"], wm_params, cvae, sim_cfg, episodes, tau)
+    lines += setting_section(profile, run, stats, manifest, wm.describe()["config"], wm_params, cvae, sim_cfg, episodes, tau,
+                             planner_cfg)
     index = [f"- [{title}]({fname})" for fname, title in PER_STAGE_REPORTS if (report_dir / fname).is_file()]
     missing = [title for fname, title in PER_STAGE_REPORTS if not (report_dir / fname).is_file()]
     lines += ["## Per-stage reports", ""] + index + ([f"- not written: {', '.join(missing)}"] if missing else []) + [""]
