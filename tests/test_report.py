@@ -134,8 +134,10 @@ def test_the_papers_numbers_sit_in_their_own_column_group(readme):
     assert not paper_values & set(ours)
 
 
-def test_missing_ablations_render_as_not_run(readme):
-    text, _ = readme
+def test_missing_ablations_render_as_not_run(tree, tmp_path):
+    art, rep = tree
+    root = linked_root(art, tmp_path / "artifacts" / "test", skip=("ablations",))
+    text = build(root, fresh_reports(rep, tmp_path / "reports"), BARE)
     tabs = tables(text)
     for heading, name in (('Planners (paper Table "planners")', "MPC"),
                           ('Realizable-action learning (paper Table "realizable-action learning")', "Social-WM"),
@@ -153,9 +155,18 @@ def test_the_figures_and_videos_are_written_and_linked(readme):
     assert "(collect.md)" in text and "(wm.md)" in text
 
 
+def test_the_chains_ablations_fill_their_tables(tree, readme):
+    art, _ = tree
+    text, _ = readme
+    tabs = tables(text)
+    planners = json.loads((art / "ablations" / "planners.json").read_text())
+    for name, m in planners.items():
+        assert row(tabs['Planners (paper Table "planners")'], name)["SR %"].startswith(f"{100 * m['SR']:.1f}")
+
+
 def test_ablation_files_render_in_their_tables(tree, tmp_path):
     art, rep = tree
-    root = linked_root(art, tmp_path / "artifacts" / "test")
+    root = linked_root(art, tmp_path / "artifacts" / "test", skip=("ablations",))
     abl = root / "ablations"
     abl.mkdir()
 
