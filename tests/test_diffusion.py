@@ -6,7 +6,6 @@ world model is a randomly initialised one (the proposer only needs its projector
 """
 import logging
 from dataclasses import replace
-from pathlib import Path
 
 import pytest
 import torch
@@ -27,7 +26,6 @@ TINY = DiffusionConfig(channels=(16, 32), kernel_size=3, n_groups=4, cond_dim=32
 FAST = TrainDiffusionConfig(epochs=2, windows_per_epoch=128, batch_size=32, lr=3e-3, val_windows=32, eval_k=4,
                             num_threads=1, progress=False)
 LOW_T, HIGH_T = torch.tensor(LOW, dtype=torch.float32), torch.tensor(HIGH, dtype=torch.float32)
-ARTIFACTS = Path(__file__).resolve().parent.parent / "artifacts" / "test"
 
 
 def _policy(h=4, cfg=TINY, history_len=3):
@@ -174,10 +172,9 @@ def test_training_lowers_the_loss_writes_the_files_and_resumes_where_it_stopped(
     assert untimed(straight["history"]) == untimed(resumed["history"])
 
 
-@pytest.mark.skipif(not (ARTIFACTS / "train_wm" / "social_wm" / "model.pt").is_file(),
-                    reason="test-profile artifacts not built (make PROFILE=test train_wm)")
-def test_smoke_on_the_test_profile_artifacts(tmp_path):
-    res = train_diffusion(ARTIFACTS / "collect", ARTIFACTS / "encode_cache", ARTIFACTS / "train_wm" / "social_wm" / "model.pt",
+def test_smoke_on_the_test_profile_artifacts(chain, tmp_path):
+    art = chain[0] / "artifacts" / "test"                   # the session's test-profile chain (conftest.py)
+    res = train_diffusion(art / "collect", art / "encode_cache", art / "train_wm" / "social_wm" / "model.pt",
                           tmp_path, TINY, replace(FAST, epochs=1, windows_per_epoch=64, val_windows=16), progress=False,
                           log=logging.getLogger("test_diffusion"))
     assert res["complete"] and (tmp_path / "summary.json").is_file()

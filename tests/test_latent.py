@@ -23,7 +23,6 @@ from socialwm.latent.probe import (cosine_cost, fit_ridge_cv, goal_ranking, r2_s
                                    wrap_angle, _Ridge)
 
 ROOT = Path(__file__).resolve().parent.parent
-TEST_ARTIFACTS = ROOT / "artifacts" / "test"
 
 TINY = dict(image_size=16, patch_size=4, dim=16, depth=1, heads=2, latent_dim=8, projector_hidden=16, tokens=4,
             predictor_depth=1, predictor_heads=2, history_len=2, batch_size=16, lr=3e-3, sigreg_projections=16,
@@ -171,9 +170,8 @@ def test_lewm_readouts_have_the_documented_shapes():
 # ------------------------------------------------------------------------------------------
 # end to end on the test profile
 # ------------------------------------------------------------------------------------------
-@pytest.mark.skipif(not (TEST_ARTIFACTS / "encode_cache" / "manifest.json").is_file(),
-                    reason="test-profile artifacts absent (run the test profile's stages 01-02)")
-def test_run_latent_ablation_end_to_end_on_the_test_profile(tmp_path):
+def test_run_latent_ablation_end_to_end_on_the_test_profile(chain, tmp_path):
+    art = chain[0] / "artifacts" / "test"                   # the session's test-profile chain (conftest.py)
     cfg = LatentAblationConfig(**{**TINY, "image_size": 32, "patch_size": 8}, epochs=1, windows_per_epoch=32,
                                probe_train_pairs=80, probe_val_pairs=40, goals=10, goal_candidates=6,
                                cv_folds=2, bootstrap=50, encode_batch_size=32)
@@ -183,7 +181,7 @@ def test_run_latent_ablation_end_to_end_on_the_test_profile(tmp_path):
     torch.save(official_dinov2_vits14_state_dict(), ckpt)
     enc_cfg = EncoderConfig(tokens=4, image_size=64, dinov2_checkpoint=str(ckpt), device="cpu")
     cfg = replace(cfg, dinov2_image_size=28)
-    rows = run_latent_ablation(TEST_ARTIFACTS / "collect", TEST_ARTIFACTS / "encode_cache", tmp_path / "out", cfg, enc_cfg)
+    rows = run_latent_ablation(art / "collect", art / "encode_cache", tmp_path / "out", cfg, enc_cfg)
     assert list(rows) == ["LeWM-CLS", "LeWM-Patch", "DINOv2-CLS", "DINOv2-Patch", "EfficientNet-Lite0-Global",
                           "EfficientNet-Lite0-Patch"]
     for name, r in rows.items():
