@@ -39,7 +39,8 @@ REPORT    := $(A)/report/summary.json
 EVAL_SRC  := $(wildcard socialwm/eval/*.py) $(wildcard socialwm/planner/*.py) socialwm/baselines/astar.py \
              socialwm/baselines/orca.py socialwm/baselines/route_follower.py socialwm/metrics.py \
              socialwm/report/eval.py $(REPORT_CORE) \
-             $(wildcard socialwm/cvae/*.py) $(wildcard socialwm/encoders/*.py) socialwm/wm/model.py socialwm/kinematics.py
+             $(wildcard socialwm/cvae/*.py) socialwm/checkpoints.py $(wildcard socialwm/encoders/*.py) socialwm/wm/model.py \
+             socialwm/kinematics.py
 
 ABL_SRC   := stages/07_ablations.py socialwm/ablations.py socialwm/report/ablations.py $(wildcard socialwm/diffusion/*.py) \
              $(wildcard socialwm/latent/*.py) socialwm/collect.py socialwm/encode_cache.py socialwm/wm/data.py \
@@ -97,7 +98,7 @@ $(TRAIN_WM): stages/03_train_wm.py $(wildcard socialwm/wm/*.py) socialwm/report/
 	$(PY) stages/03_train_wm.py $(STAGE_ARGS)
 train_wm: $(TRAIN_WM)
 
-$(TRAIN_CVAE): stages/04_train_cvae.py $(wildcard socialwm/cvae/*.py) socialwm/report/cvae.py socialwm/wm/model.py socialwm/kinematics.py \
+$(TRAIN_CVAE): stages/04_train_cvae.py $(wildcard socialwm/cvae/*.py) socialwm/checkpoints.py socialwm/report/cvae.py socialwm/wm/model.py socialwm/kinematics.py \
                socialwm/wm/data.py $(REPORT_CORE) $(CORE) $(ST)/train_cvae.params.json $(TRAIN_WM) | $(VENV_OK)
 	$(PY) stages/04_train_cvae.py $(STAGE_ARGS)
 train_cvae: $(TRAIN_CVAE)

@@ -90,9 +90,8 @@ def _social_wm_spec(run, name: str, tau, wm_variant: str = "social_wm", **extra)
 def diffusion_checkpoint(run, log) -> str:
     """Train the Diffusion Policy proposer once per (world model, configs); returns its checkpoint."""
     from socialwm.diffusion.train import train_diffusion
-    from socialwm.eval.runner import file_digest
-
     from socialwm.eval.experiment import checkpoints
+    from socialwm.eval.runner import file_digest
 
     wm_path = checkpoints(run)["wm_path"]
     out = run.out_dir / "diffusion"

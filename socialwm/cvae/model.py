@@ -24,24 +24,17 @@ class, built with the same bounds) maps each axis's bounds onto [-1, 1], where t
 """
 from __future__ import annotations
 
-import pickle
 from dataclasses import asdict
-from pathlib import Path
 
 import torch
 from torch import nn
 
-from socialwm import io
+from socialwm.checkpoints import load_checkpoint, save_checkpoint
 from socialwm.cvae.config import CVAEConfig
-from socialwm.errors import ArtifactError
 from socialwm.wm.model import DEFAULT_ACTION_HIGH, DEFAULT_ACTION_LOW, ActionNormalizer
 
 CHECKPOINT_FORMAT = 1
 LOG_VAR_MIN, LOG_VAR_MAX = -10.0, 10.0
-
-
-class CheckpointError(ArtifactError, ValueError):
-    """A missing-in-substance or corrupt CVAE checkpoint (one line, names the file)."""
 
 
 def mlp(n_in: int, hidden: int, n_out: int, layers: int, dropout: float) -> nn.Sequential:
@@ -159,28 +152,14 @@ class CVAE(nn.Module):
 
     def save(self, path, **extra) -> None:
         """Self-describing checkpoint (architecture, shapes, normaliser bounds, weights, extra), atomic."""
-        payload = {**self.describe(), "state_dict": {k: v.detach().cpu() for k, v in self.state_dict().items()},
-                   "extra": extra}
-        with io.atomic_path(path) as tmp:
-            torch.save(payload, tmp)
+        save_checkpoint(self, path, **extra)
 
 
 def load_cvae(path, map_location="cpu") -> CVAE:
     """Rebuild a CVAE from `CVAE.save`'s file (eval mode). FileNotFoundError when missing,
     CheckpointError (a ValueError) when corrupt or not a CVAE checkpoint."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: CVAE checkpoint missing; run stage 04 (make train_cvae)")
-    try:
-        payload = torch.load(path, map_location=map_location, weights_only=False)
-        if payload.get("kind") != "cvae":
-            raise KeyError("kind")
-        model = CVAE(CVAEConfig(**payload["config"]), payload["tokens"], payload["dim"], payload["history_len"],
-                     payload["horizon_len"], payload["action_low"], payload["action_high"])
-        model.load_state_dict(payload["state_dict"])
-    except (KeyError, RuntimeError, EOFError, TypeError, ValueError, AttributeError, OSError,
-            pickle.UnpicklingError) as err:
-        raise CheckpointError(f"{path}: corrupt or incompatible CVAE checkpoint ({type(err).__name__}: {err}); "
-                              f"run stage 04 (make train_cvae)") from None
-    model.extra = payload.get("extra", {})
+    hint = "run stage 04 (make train_cvae)"
+    model = load_checkpoint(path, lambda p: CVAE(CVAEConfig(**p["config"]), p["tokens"], p["dim"], p["history_len"],
+                                                 p["horizon_len"], p["action_low"], p["action_high"]),
+                            "CVAE", kind="cvae", missing_hint=hint, corrupt_hint=hint, map_location=map_location)
     return model.eval()

@@ -24,9 +24,10 @@ from torch import nn
 from tqdm import tqdm
 
 from socialwm import io
+from socialwm.checkpoints import CheckpointError
 from socialwm.cvae.config import CVAEConfig, TrainCVAEConfig
 from socialwm.cvae.data import Contexts
-from socialwm.cvae.model import CVAE, CheckpointError
+from socialwm.cvae.model import CVAE
 from socialwm.kinematics import integrate_chunk
 from socialwm.wm.data import cache_shape, open_split
 from socialwm.wm.model import WorldModel, load_world_model

@@ -26,16 +26,14 @@ bounds onto [-1, 1], where the diffusion lives (the policy owns normalisation, t
 from __future__ import annotations
 
 import math
-import pickle
 from dataclasses import asdict
-from pathlib import Path
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-from socialwm import io
-from socialwm.cvae.model import CVAE, CheckpointError, mlp
+from socialwm.checkpoints import load_checkpoint, save_checkpoint
+from socialwm.cvae.model import CVAE, mlp
 from socialwm.diffusion.config import DiffusionConfig
 from socialwm.wm.model import DEFAULT_ACTION_HIGH, DEFAULT_ACTION_LOW, ActionNormalizer
 
@@ -261,32 +259,18 @@ class DiffusionPolicy(nn.Module):
 
     def save(self, path, **extra) -> None:
         """Self-describing checkpoint (architecture, shapes, normaliser bounds, weights, extra), atomic."""
-        payload = {**self.describe(), "state_dict": {k: v.detach().cpu() for k, v in self.state_dict().items()},
-                   "extra": extra}
-        with io.atomic_path(path) as tmp:
-            torch.save(payload, tmp)
+        save_checkpoint(self, path, **extra)
 
 
 def load_diffusion(path, map_location="cpu") -> DiffusionPolicy:
     """Rebuild a DiffusionPolicy from `DiffusionPolicy.save`'s file (eval mode). FileNotFoundError when
-    missing, CheckpointError (a ValueError, socialwm.cvae.model's) when corrupt or not a diffusion checkpoint."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: Diffusion Policy checkpoint missing; train it first "
-                                f"(socialwm.diffusion.train.train_diffusion, the planners ablation stage)")
-    try:
-        payload = torch.load(path, map_location=map_location, weights_only=False)
-        if payload.get("kind") != "diffusion":
-            raise KeyError("kind")
-        model = DiffusionPolicy(DiffusionConfig(**payload["config"]), payload["tokens"], payload["dim"],
-                                payload["history_len"], payload["horizon_len"], payload["action_low"],
-                                payload["action_high"])
-        model.load_state_dict(payload["state_dict"])
-    except (KeyError, RuntimeError, EOFError, TypeError, ValueError, AttributeError, OSError,
-            pickle.UnpicklingError) as err:
-        raise CheckpointError(f"{path}: corrupt or incompatible Diffusion Policy checkpoint ({type(err).__name__}: "
-                              f"{err}); retrain it (the planners ablation stage)") from None
-    model.extra = payload.get("extra", {})
+    missing, CheckpointError (a ValueError, socialwm.checkpoints') when corrupt or not a diffusion checkpoint."""
+    model = load_checkpoint(
+        path, lambda p: DiffusionPolicy(DiffusionConfig(**p["config"]), p["tokens"], p["dim"], p["history_len"],
+                                        p["horizon_len"], p["action_low"], p["action_high"]),
+        "Diffusion Policy", kind="diffusion", map_location=map_location,
+        missing_hint="train it first (socialwm.diffusion.train.train_diffusion, the planners ablation stage)",
+        corrupt_hint="retrain it (the planners ablation stage)")
     if isinstance(map_location, (str, torch.device)):
         model = model.to(map_location)
     return model.eval()

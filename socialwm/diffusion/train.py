@@ -23,7 +23,7 @@ from tqdm import tqdm
 
 from socialwm import io
 from socialwm.cvae.data import Contexts
-from socialwm.cvae.model import CheckpointError
+from socialwm.checkpoints import CheckpointError
 from socialwm.cvae.train import Trainer, _mean_pairwise, load_frozen_world_model, resolve_device
 from socialwm.diffusion.config import DiffusionConfig, TrainDiffusionConfig
 from socialwm.diffusion.model import DiffusionPolicy

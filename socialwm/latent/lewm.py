@@ -32,6 +32,7 @@ from torch import nn
 from tqdm import tqdm
 
 from socialwm import io
+from socialwm.checkpoints import load_checkpoint, save_checkpoint
 from socialwm.encoders.base import IMAGENET_MEAN, IMAGENET_STD
 from socialwm.latent.config import LEWM_FIELDS, LatentAblationConfig
 from socialwm.latent.frames import PixelWindows
@@ -141,25 +142,17 @@ class LeWM(nn.Module):
                 "action_low": self.actions.low.tolist(), "action_high": self.actions.high.tolist()}
 
     def save(self, path, **extra) -> None:
-        payload = {**self.describe(), "state_dict": {k: v.detach().cpu() for k, v in self.state_dict().items()},
-                   "extra": extra}
-        with io.atomic_path(path) as tmp:
-            torch.save(payload, tmp)
+        save_checkpoint(self, path, **extra)
 
 
 def load_lewm(path, map_location="cpu") -> LeWM:
     """Rebuild a LeWM from `LeWM.save`'s file (eval mode)."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: LeWM checkpoint missing; rerun the latent ablation (stage 07)")
-    try:
-        payload = torch.load(path, map_location=map_location, weights_only=False)
-        cfg = LatentAblationConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in payload["config"].items()})
-        model = LeWM(cfg, payload["variant"], payload["action_low"], payload["action_high"])
-        model.load_state_dict(payload["state_dict"])
-    except (KeyError, RuntimeError, EOFError, TypeError, ValueError) as err:
-        raise ValueError(f"{path}: corrupt or incompatible LeWM checkpoint ({err}); rerun stage 07") from None
-    model.extra = payload.get("extra", {})
+    def build(p: dict) -> LeWM:
+        cfg = LatentAblationConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in p["config"].items()})
+        return LeWM(cfg, p["variant"], p["action_low"], p["action_high"])
+
+    model = load_checkpoint(path, build, "LeWM", map_location=map_location,
+                            missing_hint="rerun the latent ablation (stage 07)", corrupt_hint="rerun stage 07")
     return model.eval()
 
 

@@ -23,8 +23,11 @@ def pct(x) -> str:
 
 
 def rate_cell(metrics: dict, key: str) -> str:
-    lo, hi = metrics["ci95"][key]
-    return f"{pct(metrics[key])} [{pct(lo)}, {pct(hi)}]"
+    """'48.0 [38.0, 58.0]': a rate in percent with its 95% interval (or without one if absent)."""
+    if metrics.get(key) is None:
+        return "-"
+    ci = (metrics.get("ci95") or {}).get(key)
+    return f"{pct(metrics[key])} [{pct(ci[0])}, {pct(ci[1])}]" if ci else pct(metrics[key])
 
 
 def paper_reference(goal: str, method: str, family: str) -> list | None:

@@ -15,7 +15,7 @@ import numpy as np
 from socialwm import io
 from socialwm.errors import ArtifactError
 from socialwm.report.config import ReportConfig
-from socialwm.report.eval import LABELS, RATES
+from socialwm.report.eval import LABELS, RATES, rate_cell
 from socialwm.report.figures import md_table
 from socialwm.report.paper import paper_numbers
 
@@ -89,18 +89,6 @@ def load_ablations(root: Path) -> dict[str, dict | None]:
 # ------------------------------------------------------------------------------------------------
 # cells and tables
 # ------------------------------------------------------------------------------------------------
-def pct(x) -> str:
-    return "-" if x is None else f"{100 * x:.1f}"
-
-
-def rate_cell(m: dict, key: str) -> str:
-    """'48.0 [38.0, 58.0]': a rate in percent with its 95% interval (or without one if absent)."""
-    if m.get(key) is None:
-        return "-"
-    ci = (m.get("ci95") or {}).get(key)
-    return f"{pct(m[key])} [{pct(ci[0])}, {pct(ci[1])}]" if ci else pct(m[key])
-
-
 def value_cell(m: dict, key: str, digits: int = 3) -> str:
     v = m.get(key)
     if v is None:
