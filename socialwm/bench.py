@@ -155,8 +155,8 @@ def planner_section(planner: dict) -> list[str]:
             f"(median of {r0['runs']} runs of {r0['steps']} steps; the p95 pools every step). "
             f"The goal for CVAE is the paper's {planner['goal_ms']} ms; the paper's column is on {device}.", "",
             md_table(["planner", "torch threads", "median [ms]", "p95 [ms]", "of which encoding [ms]", "paper [ms]"],
-                     [[r.get("planner", "CVAE"), r["threads"], round(r["median_ms"], 1), round(r["p95_ms"], 1),
-                       round(r["encode_ms"], 1), paper.get(r.get("planner", "CVAE"), "-")]
+                     [[r.get("planner", "CVAE"), r["threads"], f"{r['median_ms']:.1f}", f"{r['p95_ms']:.1f}",
+                       f"{r['encode_ms']:.1f}", paper.get(r.get("planner", "CVAE"), "-")]
                       for r in planner["rows"]]), ""]
 
 
@@ -208,7 +208,7 @@ def main(argv=None):
              "one process, one thread per library.", "",
              "## Simulator (env.step with rendering, max humans, route-follower actions)", "",
              md_table(["resolution", "steps/s (one core)", "goal"],
-                      [[f"{r['size']}x{r['size']}", round(r["steps_per_s"], 1), goals.get(r["size"], "-")]
+                      [[f"{r['size']}x{r['size']}", f"{r['steps_per_s']:.1f}", goals.get(r["size"], "-")]
                        for r in sim_rows]), "",
              f"Collection loop at 224x224 (behaviour policy + step + JPEG): "
              f"{coll_224['steps_per_s']:.1f} steps/s per core. Projected time to collect the paper-scale "
@@ -217,8 +217,8 @@ def main(argv=None):
     if enc_rows:
         lines += [f"## Frozen encoder (efficientnet_lite0, {cores} torch threads)", "",
                   md_table(["input", "images/s at batch 64", "latency at batch 1 [ms]"],
-                           [[f"{r['size']}x{r['size']}", round(r.get("images_per_s", float("nan")), 1),
-                             round(r.get("latency_ms", float("nan")), 2)] for r in enc_rows]), ""]
+                           [[f"{r['size']}x{r['size']}", f"{r.get('images_per_s', float('nan')):.1f}",
+                             f"{r.get('latency_ms', float('nan')):.2f}"] for r in enc_rows]), ""]
         stats_path = Path(args.artifacts) / args.profile / "collect" / "stats.json"
         own = [r for r in enc_rows if r["size"] == params["encoder"].image_size]
         if stats_path.exists() and own:

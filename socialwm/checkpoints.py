@@ -33,7 +33,8 @@ def save_checkpoint(model: torch.nn.Module, path, **extra) -> None:
 
 def load_checkpoint(path, build: Callable[[dict], torch.nn.Module], what: str, kind: str | None = None,
                     missing_hint: str = "", corrupt_hint: str = "", map_location="cpu") -> torch.nn.Module:
-    """The model `build(payload)` with the file's weights loaded and `.extra` set (not yet in eval mode).
+    """The model `build(payload)` with the file's weights loaded and `.extra` set, moved to map_location
+    when that names a device (not yet in eval mode).
 
     kind: the header's "kind" the file must carry (None = not checked); what: the model's name in
     the messages; missing_hint / corrupt_hint: what the user should do."""
@@ -50,4 +51,6 @@ def load_checkpoint(path, build: Callable[[dict], torch.nn.Module], what: str, k
         raise CheckpointError(f"{path}: corrupt or incompatible {what} checkpoint ({type(err).__name__}: {err}); "
                               f"{corrupt_hint}") from None
     model.extra = payload.get("extra", {})
+    if isinstance(map_location, (str, torch.device)):
+        model = model.to(map_location)
     return model

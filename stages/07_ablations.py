@@ -6,7 +6,8 @@ Reads:  params.yaml sections `ablations`, `diffusion`, `train_diffusion`, `laten
         collect data and encode cache (01 / 02), the results of stages 05 / 06.
 Writes: artifacts/<profile>/ablations/{<name>.json, <name>.meta.json, <name>/<row>/...,
         diffusion/, latent/, summary.json}, reports/<profile>/ablations.md.
-`--only NAME` runs one ablation (its json files are replaced, the others' kept).
+`--only NAME` runs one ablation (its json files are replaced, the others' kept); a full run removes the
+json files of ablations no longer in `ablations.run`, so that the report shows them as not run.
 """
 import sys
 from pathlib import Path
@@ -26,6 +27,12 @@ def main():  # guarded: the evaluation's worker processes (spawn) import this fi
         for name in names:
             run.log.info("ablation %s", name)
             ablations.run_ablation(run, cfg, name)
+        if not run.extra_args.only:  # a full run reports exactly `ablations.run`: results of dropped names go
+            for name in sorted(set(ablations.ABLATIONS) - set(names)):
+                for suffix in (".json", ".meta.json"):
+                    if (run.out_dir / f"{name}{suffix}").is_file():
+                        run.log.info("removing %s%s: not in ablations.run", name, suffix)
+                        (run.out_dir / f"{name}{suffix}").unlink()
         done = [name for name in ablations.ABLATIONS if (run.out_dir / f"{name}.json").is_file()]
         meta = [io.read_json(run.out_dir / f"{name}.meta.json", f"ablation {name}") for name in done
                 if (run.out_dir / f"{name}.meta.json").is_file()]

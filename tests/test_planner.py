@@ -150,3 +150,28 @@ def test_tau_calibration_separates_blocked_from_free_chunks():
     assert youden["reject_free"] == 0.0 and youden["reject_blocked"] == 1.0
     q = pick_tau(c_safe, labels, "free_quantile", 0.9)
     assert q["tau"] == pytest.approx(np.quantile(free, 0.9)) and q["reject_free"] == pytest.approx(0.1, abs=0.01)
+
+
+@pytest.mark.parametrize("conditioning", ["adaln_zero", "concat"])
+@pytest.mark.parametrize("n_ctx", [1, 2, 3])
+def test_the_shared_history_rollout_equals_the_batched_one(conditioning, n_ctx):
+    from socialwm.planner.imagine import shared_rollout
+    from socialwm.wm.config import WorldModelConfig
+    from socialwm.wm.model import WorldModel
+
+    torch.manual_seed(n_ctx)
+    cfg = WorldModelConfig(tokens=4, dim=16, layers=2, heads=2, history_len=3, horizon_len=4,
+                           conditioning=conditioning, action_emb_dim=8, id_hidden=16, id_token_dim=4)
+    wm = WorldModel(cfg, token_dim=8, cache_tokens=4).eval()
+    for p in wm.parameters():  # zero-init gates and heads would make every rollout the identity
+        torch.nn.init.normal_(p, std=0.2)
+    k = 5
+    z_ctx = torch.randn(n_ctx, 4, 16)
+    a_ctx = (torch.rand(n_ctx - 1, 3) - 0.5) * 0.2
+    chunks = (torch.rand(k, 5, 3) - 0.5) * 0.4          # H = 5 > T: the window slides past the history
+    with torch.inference_mode():
+        ref = wm.rollout(z_ctx.expand(k, *z_ctx.shape), a_ctx.expand(k, *a_ctx.shape), chunks)
+        got = shared_rollout(wm, z_ctx, a_ctx, chunks)
+    assert got.shape == ref.shape == (k, 5, 4, 16)
+    assert torch.allclose(got, ref, atol=1e-5, rtol=1e-5)
+    assert not torch.allclose(got[0], got[1])            # the candidates do differ

@@ -9,10 +9,12 @@ import json
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from socialwm.config import load_params
 from socialwm.errors import ArtifactError
+from socialwm.report.collisions import collision_of
 from socialwm.report.config import ReportConfig
 from socialwm.report.paper import paper_numbers
 from socialwm.report.readme import SEP, build_report
@@ -148,7 +150,7 @@ def test_missing_ablations_render_as_not_run(tree, tmp_path):
 
 def test_the_figures_and_videos_are_written_and_linked(readme):
     text, out = readme
-    for name in ("report_closed_loop.png", "report_latency.png"):
+    for name in ("report_closed_loop.png", "report_latency.png", "report_collisions.png"):
         assert (out / "figures" / name).stat().st_size > 0 and f"figures/{name}" in text
     gifs = list((out / "videos").glob("*.gif"))
     assert len(gifs) == 1 and f"videos/{gifs[0].name}" in text
@@ -211,3 +213,42 @@ def test_a_missing_required_artifact_is_one_clear_error(tree, tmp_path):
     message = str(err.value)
     assert "diagnostic.json" in message and "make train_wm" in message and "\n" not in message
     assert not (out / "README.md").exists()
+
+
+def test_the_collision_anatomy_counts_the_metrics_collisions(tree, readme):
+    art, _ = tree
+    text, _ = readme
+    lines = text.split("### How the collisions happened", 1)[1].splitlines()
+    cells = [[c.strip() for c in ln.strip().strip("|").split("|")] for ln in lines if ln.startswith("| ")]
+    got = {r[0]: r for r in cells[1:]}
+    labels = {"social_wm": "Social-WM", "astar": "A*", "orca": "ORCA"}
+    for method in PARAMS["eval"].methods:
+        m = json.loads((art / "eval" / "final_position" / method / "metrics.json").read_text())
+        n = round(m["H-Coll"] * m["episodes"])
+        r = got[labels[method]]
+        assert r[1] == str(m["episodes"]) and r[2].split()[0] == str(n), (method, r)
+        assert int(r[3].split()[0]) + int(r[4].split()[0]) == n
+
+
+def _log(robot, humans, collided=True):
+    robot, humans = np.asarray(robot, float), np.asarray(humans, float)
+    actions = np.diff(robot, axis=0)          # body frame = world frame here: yaw 0 throughout
+    return {"robot": robot, "humans": humans, "actions": actions, "env_collision": np.array(collided),
+            "episode_id": np.array("synthetic")}
+
+
+def test_a_robot_driving_into_a_standing_pedestrian_closes_the_gap_itself():
+    steps = np.arange(6)
+    robot = np.stack([0.25 * steps, 0 * steps, 0 * steps], axis=1)             # 0.25 m per step along +x
+    humans = np.tile([[[1.75, 0.0]]], (6, 1, 1))                               # stands ahead
+    c = collision_of(_log(robot, humans), hfov_deg=90)
+    assert c.moving and c.in_view and abs(c.bearing_deg) < 1 and c.robot_share > 0.99
+    assert c.rel_xy[0] == pytest.approx(0.5) and c.step == 5
+
+
+def test_a_pedestrian_walking_into_a_standing_robot_from_behind():
+    robot = np.zeros((6, 3))
+    humans = np.array([[[-2.0 + 0.3 * k, 0.1]] for k in range(6)])             # comes from behind
+    c = collision_of(_log(robot, humans), hfov_deg=90)
+    assert not c.moving and not c.in_view and abs(c.bearing_deg) > 160 and c.robot_share < 0.01
+    assert collision_of(_log(robot, humans, collided=False), hfov_deg=90) is None

@@ -271,8 +271,6 @@ def load_diffusion(path, map_location="cpu") -> DiffusionPolicy:
         "Diffusion Policy", kind="diffusion", map_location=map_location,
         missing_hint="train it first (socialwm.diffusion.train.train_diffusion, the planners ablation stage)",
         corrupt_hint="retrain it (the planners ablation stage)")
-    if isinstance(map_location, (str, torch.device)):
-        model = model.to(map_location)
     return model.eval()
 
 

@@ -23,6 +23,7 @@ import numpy as np
 import torch
 
 from socialwm.eval.policy import EpisodeContext
+from socialwm.planner.imagine import imagine_candidates
 from socialwm.planner.select import choose, image_cost, position_cost, safety_cost
 
 
@@ -129,8 +130,7 @@ class SocialWMPolicy:
         pose = np.asarray(obs["pose"], np.float64)
 
         def imagine(c: torch.Tensor) -> torch.Tensor:                                      # (N, H, M, D)
-            n = c.shape[0]
-            return self.wm.rollout(self.z_hist.expand(n, *self.z_hist.shape), a_hist.expand(n, *a_hist.shape), c)
+            return imagine_candidates(self.wm, self.z_hist, a_hist, c)
 
         if getattr(self.proposer, "needs_score", False):        # MPC: the proposer optimises the task cost
             chunks = self.proposer.propose(self.z_hist, a_hist, self.k,

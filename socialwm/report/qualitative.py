@@ -77,15 +77,27 @@ class HeldOut:
     def observed_residuals(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(residual, blocked, episode key) of every observed held-out transition (z_t, z_t+1), the
         residual as stage 03's diagnostic defines it (`WorldModel.residual`, normalised units)."""
-        res, lab, ep = [], [], []
-        with torch.inference_mode():
-            for k, (s, z) in enumerate(zip(self.shards, self.z)):
-                t = np.flatnonzero(s.has_next)
-                r = self.wm.residual(torch.from_numpy(s.nominal[t]), z[t], z[t + 1]).float().numpy()
-                res.append(r)
-                lab.append(s.blocked[t])
-                ep.append(k * 1_000_000 + np.searchsorted(s.ep_frame_start, t, side="right") - 1)
-        return np.concatenate(res), np.concatenate(lab), np.concatenate(ep)
+        res, lab, ep, _ = self._observed()
+        return res, lab, ep
+
+    def translation_deficits(self) -> np.ndarray:
+        """(n,) per observed transition, in `observed_residuals`' order: ||nominal - realized||_xy [m],
+        how much of the commanded translation the gate (or a wall) took away."""
+        return self._observed()[3]
+
+    def _observed(self):
+        if getattr(self, "_obs", None) is None:
+            res, lab, ep, deficit = [], [], [], []
+            with torch.inference_mode():
+                for k, (s, z) in enumerate(zip(self.shards, self.z)):
+                    t = np.flatnonzero(s.has_next)
+                    r = self.wm.residual(torch.from_numpy(s.nominal[t]), z[t], z[t + 1]).float().numpy()
+                    res.append(r)
+                    lab.append(s.blocked[t])
+                    ep.append(k * 1_000_000 + np.searchsorted(s.ep_frame_start, t, side="right") - 1)
+                    deficit.append(np.linalg.norm(s.nominal[t, :2] - s.realized[t, :2], axis=-1))
+            self._obs = tuple(np.concatenate(x) for x in (res, lab, ep, deficit))
+        return self._obs
 
     def frame(self, k: int, i: int) -> np.ndarray:
         from socialwm.collect import decode_jpeg_rgb
@@ -102,6 +114,25 @@ class HeldOut:
     def scene(self, k: int, frame: int) -> str:
         self.frame(k, frame)
         return str(self._jpeg[k][2][self.episode_of(k, frame)])
+
+
+DEFICIT_BINS_M = (0.0, 0.02, 0.05, 0.10, np.inf)
+
+
+def auroc_by_deficit(resid: np.ndarray, blocked: np.ndarray, deficit: np.ndarray,
+                     bins: tuple[float, ...] = DEFICIT_BINS_M) -> list[dict]:
+    """AUROC of the residual for the blocked transitions whose translation deficit lies in each bin
+    against every free transition: how detectable a cut is as a function of its size (hi_m None: open bin)."""
+    from socialwm.wm.diagnostic import auroc
+
+    free = ~blocked
+    rows = []
+    for lo, hi in zip(bins[:-1], bins[1:]):
+        sel = blocked & (deficit >= lo) & (deficit < hi)
+        keep = sel | free
+        rows.append({"lo_m": float(lo), "hi_m": float(hi) if np.isfinite(hi) else None, "n_blocked": int(sel.sum()),
+                     "auroc": auroc(resid[keep], sel[keep]) if sel.any() else None})
+    return rows
 
 
 def auroc_interval(resid: np.ndarray, blocked: np.ndarray, episode: np.ndarray, n_boot: int,

@@ -14,6 +14,7 @@ import numpy as np
 
 from socialwm import io
 from socialwm.errors import ArtifactError
+from socialwm.report.collisions import anatomy_section
 from socialwm.report.config import ReportConfig
 from socialwm.report.eval import LABELS, RATES, rate_cell
 from socialwm.report.figures import md_table
@@ -254,6 +255,18 @@ def residual_table(diagnostic: dict, interval: dict | None) -> list[str]:
                   f"the residuals recomputed by this stage from the `social_wm` checkpoint and the val cache "
                   f"(recomputed AUROC {_f(interval['auroc'])}"
                   + ("" if interval["matches"] else "; **differs from diagnostic.json**, which the table shows") + ").", ""]
+    if interval and interval.get("by_deficit"):
+        def span(r):
+            return f"≥ {100 * r['lo_m']:.0f} cm" if r["hi_m"] is None else \
+                f"{100 * r['lo_m']:.0f}-{100 * r['hi_m']:.0f} cm"
+        lines += ["How detectable a cut is by its size (ours; not in the paper): AUROC of the same residuals for the "
+                  "blocked transitions whose translation deficit ||nominal - realized||_xy lies in each bin, against "
+                  "every free transition. A cut of a few centimetres barely changes the next frame, so it scores "
+                  "like a free step and pulls the overall AUROC down.", "",
+                  md_table(["translation deficit", "blocked transitions", "share of blocked", "AUROC vs free"],
+                           [[span(r), r["n_blocked"],
+                             f"{r['n_blocked'] / max(sum(x['n_blocked'] for x in interval['by_deficit']), 1):.2f}",
+                             _f(r["auroc"])] for r in interval["by_deficit"]]), ""]
     return lines
 
 
@@ -391,7 +404,8 @@ def build_report(artifacts_root, report_dir, sim_cfg, eval_cfg, cfg: ReportConfi
         point, ci = q.auroc_interval(resid, blocked, ep, cfg.ci_bootstrap)
         interval = dict(auroc=point, ci95=ci, n_boot=cfg.ci_bootstrap,
                         matches=point is not None and diagnostic["auroc"].get("all") is not None
-                        and abs(point - diagnostic["auroc"]["all"]) < 5e-3)
+                        and abs(point - diagnostic["auroc"]["all"]) < 5e-3,
+                        by_deficit=q.auroc_by_deficit(resid, blocked, held.translation_deficits()))
     qual_lines = []
     windows = q.pick_blocked_windows(held, cfg.qualitative_examples, sim_cfg.gate.distance_m) if cfg.qualitative_examples else []
     if windows:
@@ -422,8 +436,11 @@ def build_report(artifacts_root, report_dir, sim_cfg, eval_cfg, cfg: ReportConfi
         qual_lines += ["No held-out window with a gate-cut step near a pedestrian: the nominal-vs-realizable figure "
                        "is skipped.", ""]
 
-    # closed loop: comparison, failure, videos
+    # closed loop: collision anatomy, comparison, failure, videos
     eval_dirs = {m: root / "eval" / "final_position" / m for m in methods}
+    anatomy_lines, name = anatomy_section(eval_dirs, sim_cfg, fig_dir / "report_collisions.png", cfg.figure_dpi,
+                                          "final-position (home test)")
+    written.append(f"figures/{name}")
     eid, rule = q.pick_comparison_episode(eval_dirs)
     name = q.comparison_figure(eval_dirs, eid, sim_cfg, fig_dir / "report_closed_loop.png", cfg.figure_dpi)
     written.append(f"figures/{name}")
@@ -495,6 +512,7 @@ def build_report(artifacts_root, report_dir, sim_cfg, eval_cfg, cfg: ReportConfi
     missing = [title for fname, title in PER_STAGE_REPORTS if not (report_dir / fname).is_file()]
     lines += ["## Per-stage reports", ""] + index + ([f"- not written: {', '.join(missing)}"] if missing else []) + [""]
     lines += ["## Main results (paper Table \"main results\")", ""] + main_lines
+    lines += ["### How the collisions happened", ""] + anatomy_lines
     lines += ["## Goal settings (paper Table \"goal settings\")", ""] + goal_table(root, ablations["goals"])
     lines += ["## Planners (paper Table \"planners\")", ""] + planners_table(root, ablations["planners"])
     lines += ["## Realizable-action learning (paper Table \"realizable-action learning\")", ""] + \
