@@ -219,7 +219,9 @@ def test_the_collision_anatomy_counts_the_metrics_collisions(tree, readme):
     art, _ = tree
     text, _ = readme
     lines = text.split("### How the collisions happened", 1)[1].splitlines()
-    cells = [[c.strip() for c in ln.strip().strip("|").split("|")] for ln in lines if ln.startswith("| ")]
+    first = next(i for i, ln in enumerate(lines) if ln.startswith("|"))
+    block = lines[first:first + next(i for i, ln in enumerate(lines[first:]) if not ln.startswith("|"))]
+    cells = [[c.strip() for c in ln.strip().strip("|").split("|")] for ln in block if not ln.startswith("|---")]
     got = {r[0]: r for r in cells[1:]}
     labels = {"social_wm": "Social-WM", "astar": "A*", "orca": "ORCA"}
     for method in PARAMS["eval"].methods:
