@@ -81,7 +81,9 @@ def machine_description() -> str:
 def git_commit() -> str:
     try:
         out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True, timeout=10)
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
+        # the stages' own outputs (committed reports) do not make the code dirty
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", ".",
+                                ":(exclude)reports", ":(exclude)artifacts"], cwd=ROOT,
                                capture_output=True, text=True, timeout=10).stdout.strip()
         return out.stdout.strip() + ("-dirty" if dirty else "") if out.returncode == 0 else "unknown"
     except (OSError, subprocess.SubprocessError):
@@ -116,8 +118,12 @@ def _update_run_json(report_dir: Path, profile: str, stage_name: str, seconds: f
         run = {}
     stages = run.get("stages", {})
     stages[stage_name] = round(seconds, 2)
+    commit = git_commit()
+    commits = run.get("stage_commits", {})
+    commits[stage_name] = commit
     run.update(
-        git_commit=git_commit(),
+        git_commit=commit,
+        stage_commits=commits,
         profile=profile,
         machine=machine_description(),
         stages=stages,

@@ -294,11 +294,13 @@ def setting_section(profile: str, run: dict, stats: dict, manifest: dict, wm_cfg
                     cvae: dict, sim_cfg, episodes: dict, tau: dict | None, planner_cfg=None) -> list[str]:
     data = paper_numbers()["data"]
     cam = sim_cfg.camera
-    stage_rows = [[name, f"{sec:.0f}", f"{sec / 60:.1f}"] for name, sec in (run.get("stages") or {}).items()]
+    commits = run.get("stage_commits") or {}
+    stage_rows = [[name, f"{sec:.0f}", f"{sec / 60:.1f}", f"`{commits[name]}`" if name in commits else "-"]
+                  for name, sec in (run.get("stages") or {}).items()]
     total = sum((run.get("stages") or {}).values())
-    stage_rows.append(["**total**", f"{total:.0f}", f"{total / 60:.1f}"])
+    stage_rows.append(["**total**", f"{total:.0f}", f"{total / 60:.1f}", ""])
     enc = f"{manifest['encoder']} (frozen; `{manifest['weights']['file']}`, sha256 {manifest['weights']['sha256'][:12]}...)"
-    facts = [["profile", f"`{profile}`"], ["git commit", f"`{run.get('git_commit', 'unknown')}`"],
+    facts = [["profile", f"`{profile}`"], ["git commit (last stage run)", f"`{run.get('git_commit', 'unknown')}`"],
              ["machine", run.get("machine", "unknown")], ["started / finished", f"{run.get('started')} / {run.get('finished')}"],
              ["simulator", f"2D crowd world (pymunk physics, ORCA pedestrians, ray-cast egocentric RGB {cam.width}x{cam.height}, "
                            f"{cam.hfov_deg:g} deg FOV), procedural floorplans"],
@@ -342,7 +344,7 @@ def setting_section(profile: str, run: dict, stats: dict, manifest: dict, wm_cfg
                else "") + ".")
     return (["## Setting", "", md_table(["", "value"], facts), "",
              "Wall time of each stage's last run (`run.json`; this report stage itself is added after it finishes):", "",
-             md_table(["stage", "seconds", "minutes"], stage_rows), "",
+             md_table(["stage", "seconds", "minutes", "git commit"], stage_rows), "",
              "### How this setting differs from the paper's", ""] + [f"- {d}" for d in diffs] + [""])
 
 
