@@ -42,8 +42,7 @@ def _attend(attn, q, k, v, mask):
 def _masks(pred, s: int, u: int, device):
     """Causal masks: shared frames among themselves (S*M, S*M); own frames (U*M) over [shared, own]."""
     m = pred.cfg.tokens
-    frame_of = torch.arange(s + u, device=device).repeat_interleave(m)
-    full = frame_of[:, None] >= frame_of[None, :]
+    full = pred.causal_mask(s + u, device)
     return full[:s * m, :s * m], full[s * m:]
 
 

@@ -24,6 +24,7 @@ import numpy as np
 
 from socialwm.report.eval import COLOURS, LABELS, load_log
 from socialwm.report.figures import md_table, plt, save_figure
+from socialwm.sim.robot import body_frame_f
 
 WINDOW = 4        # steps before contact (1 s at the default 0.25 s per step)
 MOVING_M = 0.05   # commanded translation per step [m] from which the robot counts as moving
@@ -34,16 +35,21 @@ class Collision:
     episode: str
     step: int                 # index of the contact step (the episode's last)
     rel_xy: tuple[float, float]  # the pedestrian in the robot's body frame at contact [m] (x ahead, y left)
-    bearing_deg: float        # its bearing then (0 = straight ahead, + = left), in [-180, 180)
+    bearing_deg: float        # its bearing then (0 = straight ahead, + = left), in (-180, 180]
     moving: bool
     in_view: bool
     robot_share: float
 
 
+def _body_xy(robot_pose: np.ndarray, point: np.ndarray) -> tuple[float, float]:
+    """point in the robot's body frame (x ahead, y left) [m]."""
+    fwd, lat, _ = body_frame_f(*map(float, robot_pose[:3]), float(point[0]), float(point[1]), float(robot_pose[2]))
+    return fwd, lat
+
+
 def _bearing(robot_pose: np.ndarray, point: np.ndarray) -> float:
-    v = point - robot_pose[:2]
-    b = np.degrees(np.arctan2(v[1], v[0]) - robot_pose[2])
-    return float((b + 180.0) % 360.0 - 180.0)
+    fwd, lat = _body_xy(robot_pose, point)
+    return float(np.degrees(np.arctan2(lat, fwd)))
 
 
 def collision_of(log: dict, hfov_deg: float, window: int = WINDOW, moving_m: float = MOVING_M) -> Collision | None:
@@ -56,9 +62,7 @@ def collision_of(log: dict, hfov_deg: float, window: int = WINDOW, moving_m: flo
         return None
     dist = np.linalg.norm(humans[t] - robot[t, None, :2], axis=-1)
     j = int(np.nanargmin(dist))
-    c, s = np.cos(robot[t, 2]), np.sin(robot[t, 2])
-    v = humans[t, j] - robot[t, :2]
-    rel = (float(c * v[0] + s * v[1]), float(-s * v[0] + c * v[1]))
+    rel = _body_xy(robot[t], humans[t, j])
     t0 = max(t - window, 0)
     by_robot = by_human = 0.0
     for k in range(t0, t):

@@ -256,6 +256,8 @@ def residual_table(diagnostic: dict, interval: dict | None) -> list[str]:
                   f"(recomputed AUROC {_f(interval['auroc'])}"
                   + ("" if interval["matches"] else "; **differs from diagnostic.json**, which the table shows") + ").", ""]
     if interval and interval.get("by_deficit"):
+        n_blocked = max(sum(r["n_blocked"] for r in interval["by_deficit"]), 1)
+
         def span(r):
             return f"≥ {100 * r['lo_m']:.0f} cm" if r["hi_m"] is None else \
                 f"{100 * r['lo_m']:.0f}-{100 * r['hi_m']:.0f} cm"
@@ -265,7 +267,7 @@ def residual_table(diagnostic: dict, interval: dict | None) -> list[str]:
                   "like a free step and pulls the overall AUROC down.", "",
                   md_table(["translation deficit", "blocked transitions", "share of blocked", "AUROC vs free"],
                            [[span(r), r["n_blocked"],
-                             f"{r['n_blocked'] / max(sum(x['n_blocked'] for x in interval['by_deficit']), 1):.2f}",
+                             f"{r['n_blocked'] / n_blocked:.2f}",
                              _f(r["auroc"])] for r in interval["by_deficit"]]), ""]
     return lines
 
