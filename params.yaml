@@ -160,6 +160,7 @@ planner:                   # propose-imagine-evaluate-select (paper section 3.6)
 eval:                      # stages 05 / 06: closed loop, no keep-out gate (SPEC section 4)
   episodes: 100            # fixed home test episodes (the stage-01 calibration's episodes)
   transfer_episodes: 100   # zero-shot transfer family, final_position (0 = skip)
+  image_episodes: 0        # image goals (final_image, image_subgoal) on the first N home episodes (0 = all)
   methods: [social_wm, astar, orca]
   subgoal_spacing_m: 1.0   # topological-memory node spacing along the reference route
   seed: 0
@@ -170,7 +171,7 @@ eval:                      # stages 05 / 06: closed loop, no keep-out gate (SPEC
 ablations:                 # stage 07 (paper sections 4.4-4.8); rows reuse stage 05 / 06 logs where the run is identical
   run: [goals, planners, realizable_id, latent]
   goal: image_subgoal      # goal setting of the planners and realizable_id ablations (the paper's)
-  episodes: 0              # the first N fixed home test episodes (0 = all of eval.episodes)
+  episodes: 0              # the first N of the goal's home test episodes (0 = all the main evaluation plays)
   cem:                     # MPC row: LeWM-style CEM over H x 3 chunks in normalised action space (LeWM: 300 / 30 / 30)
     samples: 300
     iterations: 30
@@ -293,7 +294,7 @@ profiles:
     cvae: {latent_dim: 4, hidden: 32, layers: 1}
     train_cvae: {epochs: 2, batch_size: 32, val_windows: 100, eval_k: 4, progress: false}
     planner: {candidates: 4, calibration_chunks: 200}
-    eval: {episodes: 3, transfer_episodes: 2, workers: 2, plot_episodes: 2, progress: false}
+    eval: {episodes: 3, transfer_episodes: 2, image_episodes: 2, workers: 2, plot_episodes: 2, progress: false}
     ablations: {cem: {samples: 8, iterations: 2, elites: 2}}
     diffusion: {channels: [16, 32], n_groups: 4, cond_dim: 32, time_emb_dim: 16, train_steps: 20, inference_steps: 4}
     train_diffusion: {epochs: 1, batch_size: 32, val_windows: 50, eval_k: 4, progress: false}
@@ -313,12 +314,13 @@ profiles:
     # geodesic: our floorplans put walls between start and goal, where the paper's straight-line cost
     # stalls the 1 m chunks in a dead end (final_position: 36% timeouts with euclidean)
     planner: {proposal_temperature: 2.0, safety_metric: xy_whitened, position_distance: geodesic}
-    eval: {transfer_episodes: 50}
-    # 20 episodes per ablation row; CEM at 24 / 2 / 4 is ~3x the CVAE's planning cost here (LeWM's 300 / 30 / 30
-    # would take ~1 min per step on 2 cores)
-    ablations: {episodes: 20, cem: {samples: 24, iterations: 2, elites: 4}}
+    # image goals on 50 episodes: most of their episodes run to the 500-step limit, ~7 min per 50 on 2 cores
+    eval: {transfer_episodes: 50, image_episodes: 50}
+    # 12 episodes per ablation row (the first 12 of the image goals'); CEM at 16 / 2 / 4 is ~3x the CVAE's
+    # planning cost here (LeWM's 300 / 30 / 30 would take ~1 min per step on 2 cores)
+    ablations: {episodes: 12, cem: {samples: 16, iterations: 2, elites: 4}}
     diffusion: {channels: [32, 64], cond_dim: 128, inference_steps: 8}   # 0.58M parameters
-    train_diffusion: {epochs: 8, lr: 0.002, val_windows: 1000, max_train_minutes: 3.5}
+    train_diffusion: {epochs: 6, lr: 0.002, val_windows: 1000, max_train_minutes: 3.5}
     # LeWM at 64 px, ViT of 3 x 96: both variants ~5-6 min on 2 cores (the paper's ViT-tiny at 224 px is a GPU job)
     latent_ablation: {image_size: 64, patch_size: 8, dim: 96, depth: 3, heads: 4, latent_dim: 64, projector_hidden: 256,
                       predictor_depth: 2, predictor_heads: 4, epochs: 4, windows_per_epoch: 3200, batch_size: 64,

@@ -39,7 +39,8 @@ CLOSED_LOOP = ("planners", "realizable_id")
 class AblationsConfig:
     """Stage 07. run: which ablations (in order; `latent` needs no closed loop); goal: the goal setting
     of the planners and realizable_id ablations (the paper: image_subgoal); episodes: the first N of
-    the fixed home test episodes (0 = all of `eval.episodes`); cem: the MPC planner (LeWM's CEM)."""
+    the main evaluation's home test episodes of that goal (0 = all it plays: `eval.episodes`, or
+    `eval.image_episodes` for an image goal); cem: the MPC planner (LeWM's CEM)."""
 
     run: list[str] = field(default_factory=lambda: list(ABLATIONS))
     goal: str = field(default="image_subgoal", metadata={"choices": list(GOALS)})
@@ -60,15 +61,18 @@ def slug(row: str) -> str:
 
 # ---- rows ------------------------------------------------------------------------------------
 def goals_rows(run, cfg: AblationsConfig) -> tuple[dict, dict]:
-    rows, episodes = {}, set()
+    rows, episodes = {}, {}
     for goal, row in GOAL_ROWS.items():
         path = run.artifacts_root / "eval" / goal / "social_wm" / "metrics.json"
         if not path.is_file():
             stage = "05 (make eval GOAL=%s)" if "position" in goal else "06 (make eval GOAL=%s)"
             raise ArtifactError(f"{path}: missing; run stage {stage % goal}")
         rows[row] = io.read_json(path, "eval metrics")
-        episodes.add(rows[row]["episodes"])
-    meta = {"goal": "all four", "episodes": max(episodes), "settings": {"source": "stages 05 and 06 (not rerun)"},
+        episodes.setdefault("image" if "image" in goal else "position", set()).add(rows[row]["episodes"])
+    counts = sorted({n for ns in episodes.values() for n in ns}, reverse=True)
+    n_episodes = counts[0] if len(counts) == 1 else \
+        " / ".join(f"{'-'.join(map(str, sorted(ns, reverse=True)))} ({kind} goals)" for kind, ns in episodes.items())
+    meta = {"goal": "all four", "episodes": n_episodes, "settings": {"source": "stages 05 and 06 (not rerun)"},
             "notes": ["Social-WM with the same world model, CVAE proposer and safety evaluation in every row."]}
     return rows, meta
 
@@ -130,7 +134,7 @@ def closed_loop_rows(run, cfg: AblationsConfig, name: str) -> tuple[dict, dict]:
     ev, sim = run.params["eval"], run.params["sim"]
     tau = planner_tau(run, run.log)["tau"]
     specs = (planner_specs if name == "planners" else realizable_id_specs)(run, cfg, tau)
-    episodes = episodes_for(run, "home")
+    episodes = episodes_for(run, "home", cfg.goal)       # the main evaluation's episodes of that goal
     episodes = episodes[:cfg.episodes] if cfg.episodes else episodes
     # identical runs elsewhere (stage 06, the other closed-loop ablation) are copied, not replayed
     reuse = [run.artifacts_root / "eval" / cfg.goal / "social_wm"] + \

@@ -63,6 +63,12 @@ def test_out_of_range_values_are_named(tmp_path, section, key, value, message):
         load_params(path, "default")
 
 
+def test_more_image_goal_episodes_than_episodes_is_refused(tmp_path):
+    path = _write(tmp_path, lambda r: r["profiles"]["default"]["eval"].update(episodes=10, image_episodes=20))
+    with pytest.raises(ParamsError, match=r"'eval'.*image_episodes \(20\) must not exceed episodes \(10\)"):
+        load_params(path, "default")
+
+
 def test_stamp_changes_only_for_the_edited_section(tmp_path):
     stamps = tmp_path / "stamps"
     assert set(write_stamps(ROOT / "params.yaml", "test", stamps)) >= {"collect", "encode_cache"}

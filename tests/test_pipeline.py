@@ -44,7 +44,8 @@ def test_chain_writes_the_contracted_artifacts(chain):
             metrics = json.loads((out / "metrics.json").read_text())
             assert rates <= set(metrics) and set(metrics["ci95"]) >= {"SR", "SPL", "PSC", "H-Coll"}
             assert {"median", "p95"} <= set(metrics["latency_ms"])
-            assert len(list((out / "episodes").glob("*.npz"))) == metrics["episodes"] == 3
+            n = 2 if "image" in goal else 3                     # eval.image_episodes: 2 of the 3
+            assert len(list((out / "episodes").glob("*.npz"))) == metrics["episodes"] == n
         assert f"figures/eval_{goal}_topdown.png" in (r / f"eval_{goal}.md").read_text()
     assert json.loads((a / "eval_transfer" / "final_position" / "orca" / "metrics.json").read_text())["episodes"] == 2
     assert "tau" in json.loads((a / "eval" / "planner_calibration.json").read_text())
@@ -54,7 +55,8 @@ def test_chain_writes_the_contracted_artifacts(chain):
     for name, names in rows.items():
         table = json.loads((a / "ablations" / f"{name}.json").read_text())
         assert set(table) == names and all(rates <= set(m) for m in table.values())
-        assert json.loads((a / "ablations" / f"{name}.meta.json").read_text())["episodes"] == 3
+        n = "2 (image goals) / 3 (position goals)" if name == "goals" else 2      # planners, realizable_id: image_subgoal
+        assert json.loads((a / "ablations" / f"{name}.meta.json").read_text())["episodes"] == n
     planners = json.loads((a / "ablations" / "planners.json").read_text())
     stage06 = json.loads((a / "eval" / "image_subgoal" / "social_wm" / "metrics.json").read_text())
     assert planners["CVAE"]["run_hash"] == stage06["run_hash"] and planners["CVAE"]["SR"] == stage06["SR"]

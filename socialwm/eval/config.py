@@ -68,13 +68,16 @@ class EvalConfig:
     episodes: fixed test episodes of the home family's test split (the same for every method and
     goal setting; episode i uses seed 10000 * (seed + 1) + i and test scene i mod sim.n_scenes, as the
     stage-01 difficulty calibration does); transfer_episodes: the same on the transfer family's test
-    split (0 = skip the zero-shot transfer run); methods: which to run; subgoal_spacing_m: arc
+    split (0 = skip the zero-shot transfer run); image_episodes: the first N of the home episodes for
+    the image goals (final_image, image_subgoal; 0 = all `episodes`), whose planning steps cost the
+    most since most of their episodes run to the step limit; methods: which to run; subgoal_spacing_m: arc
     length between topological-memory nodes; workers: processes (0 = one per core);
     plot_episodes: episodes per method drawn in the report's top-down figure.
     """
 
     episodes: int = field(default=100, metadata={"min": 1, "max": 100000})
     transfer_episodes: int = field(default=100, metadata={"min": 0, "max": 100000})
+    image_episodes: int = field(default=0, metadata={"min": 0, "max": 100000})
     methods: tuple[str, ...] = field(default=METHODS)
     subgoal_spacing_m: float = field(default=1.0, metadata={"min": 0.1, "max": 20.0})
     seed: int = field(default=0, metadata={"min": 0})
@@ -84,6 +87,9 @@ class EvalConfig:
 
     def __post_init__(self):
         check_bounds(self)
+        if self.image_episodes > self.episodes:
+            raise ValueError(f"EvalConfig.image_episodes ({self.image_episodes}) must not exceed episodes "
+                             f"({self.episodes}): the image goals play the first N of the home episodes")
         for m in self.methods:
             if m not in METHODS:
                 raise ValueError(f"EvalConfig.methods: unknown method {m!r} (choose from {', '.join(METHODS)})")

@@ -68,11 +68,15 @@ def method_specs(run, methods, tau: float) -> list[MethodSpec]:
     return specs
 
 
-def episodes_for(run, family: str) -> list[dict]:
+def episodes_for(run, family: str, goal: str | None = None) -> list[dict]:
+    """The fixed test episodes of a family; for an image goal, the first `eval.image_episodes` of them."""
     ev = run.params["eval"]
     n = ev.episodes if family == "home" else ev.transfer_episodes
-    return load_or_make_episode_set(run.artifacts_root / "eval" / f"episodes_{family}.json", run.params["sim"],
-                                    family, n, ev.seed)
+    episodes = load_or_make_episode_set(run.artifacts_root / "eval" / f"episodes_{family}.json", run.params["sim"],
+                                        family, n, ev.seed)
+    if goal in IMAGE_GOALS and ev.image_episodes:
+        episodes = episodes[:ev.image_episodes]
+    return episodes
 
 
 def run_goal(run, goal: str, family: str, methods: list[MethodSpec]) -> dict[str, dict]:
@@ -82,7 +86,7 @@ def run_goal(run, goal: str, family: str, methods: list[MethodSpec]) -> dict[str
     ev, sim = run.params["eval"], run.params["sim"]
     cfg = eval_sim_config(sim, family)
     root = run.artifacts_root / ("eval" if family == "home" else TRANSFER_DIR) / goal
-    episodes = episodes_for(run, family)
+    episodes = episodes_for(run, family, goal)
     results, dirs = {}, {}
     for method in methods:
         if goal in IMAGE_GOALS and method.name != "social_wm":

@@ -6,8 +6,10 @@ history frames before 'now' (their latents and the actions issued at them are th
 candidate) have the same states at every layer for all K. Only 'now' (conditioned on the
 candidate's first action) and the imagined frames differ. `shared_rollout` runs the shared frames
 at batch 1 and the candidates' frames at batch K, attending to the shared keys and values. Over an
-H = T = 4 rollout this is 86 frame passes instead of 128 at K = 8; the result equals `rollout` on
-the expanded history up to float rounding (tests/test_planner.py).
+H = T = 4 rollout this is 86 frame passes instead of 128 at K = 8. Each step keeps only the window's
+last frame, so the last block computes its keys and values for every frame but its queries, attention
+output and MLP for that frame alone. The result equals `rollout` on the expanded history up to float
+rounding (tests/test_planner.py).
 """
 from __future__ import annotations
 
@@ -46,8 +48,10 @@ def _masks(pred, s: int, u: int, device):
     return full[:s * m, :s * m], full[s * m:]
 
 
-def _block(blk, xs, cs, xo, co, mask_s, mask_o):
-    """One predictor block over shared tokens xs (1, S*M, D) (or None) and own tokens xo (B, U*M, D)."""
+def _block(blk, xs, cs, xo, co, mask_s, mask_o, last_m: int = 0):
+    """One predictor block over shared tokens xs (1, S*M, D) (or None) and own tokens xo (B, U*M, D).
+    last_m > 0: only the last frame's M = last_m tokens come out, (None, (B, M, D)); the other frames
+    still give their keys and values, but their attention outputs and MLPs are skipped."""
     b = xo.shape[0]
     if blk.adaln:
         ms = blk.modulation(cs).chunk(6, dim=-1) if xs is not None else None
@@ -60,9 +64,13 @@ def _block(blk, xs, cs, xo, co, mask_s, mask_o):
     qo, ko, vo = _qkv(blk.attn, ho)
     if xs is not None:
         qs, ks, vs = _qkv(blk.attn, hs)
-        ys = _attend(blk.attn, qs, ks, vs, mask_s)
+        ys = None if last_m else _attend(blk.attn, qs, ks, vs, mask_s)
         ko = torch.cat([ks.expand(b, *ks.shape[1:]), ko], dim=2)
         vo = torch.cat([vs.expand(b, *vs.shape[1:]), vo], dim=2)
+    if last_m:                                 # the last frame's queries, mask rows and conditions
+        qo, mask_o, xo, xs = qo[:, :, -last_m:], mask_o[-last_m:], xo[:, -last_m:], None
+        if blk.adaln:
+            mo = [c[:, -1:] for c in mo]
     yo = _attend(blk.attn, qo, ko, vo, mask_o)
     if blk.adaln:
         if xs is not None:
@@ -87,13 +95,14 @@ def _predict_last(wm: WorldModel, zs, as_, zo, ao) -> torch.Tensor:
     xo, co = _frames(pred, zo, ao, s)
     xs, cs = _frames(pred, zs, as_, 0) if s else (None, None)
     mask_s, mask_o = _masks(pred, s, u, zo.device)
-    for blk in pred.blocks:
-        xs, xo = _block(blk, xs, cs, xo, co, mask_s, mask_o)
-    x = pred.norm(xo)
+    last = len(pred.blocks) - 1
+    for i, blk in enumerate(pred.blocks):
+        xs, xo = _block(blk, xs, cs, xo, co, mask_s, mask_o, last_m=m if i == last else 0)
+    x = pred.norm(xo)                                                   # (B, M, D): the last frame
     if pred.adaln:
-        shift, scale = pred.final_modulation(co).chunk(2, dim=-1)
+        shift, scale = pred.final_modulation(co[:, -1:]).chunk(2, dim=-1)
         x = modulate(x, shift, scale)
-    return zo[:, -1:] + pred.head(x[:, -m:]).reshape(b, 1, m, d)
+    return zo[:, -1:] + pred.head(x).reshape(b, 1, m, d)
 
 
 def shared_rollout(wm: WorldModel, z_ctx: torch.Tensor, a_ctx: torch.Tensor, a_future: torch.Tensor) -> torch.Tensor:

@@ -327,7 +327,7 @@ def setting_section(profile: str, run: dict, stats: dict, manifest: dict, wm_cfg
         f"**Data**: {stats['episodes']} collected episodes / {stats['transitions']} transitions over {stats['scenes']} "
         f"scenes vs the paper's {data['train_episodes']} / {data['transitions']} over {data['train_scenes']} training "
         f"scenes; blocked {100 * stats['blocked_fraction']:.1f}% vs {data['blocked_fraction_pct']}%.",
-        "**Evaluation**: " + ", ".join(f"{v} {k}" for k, v in episodes.items()) + " fixed test episodes (the paper's "
+        "**Evaluation**: fixed test episodes, " + "; ".join(f"{k} {v}" for k, v in episodes.items()) + " (the paper's "
         "Social-HM3D / Social-MP3D test sets are larger); every rate has a 95% bootstrap interval over episodes.",
         "**Baselines**: A* and ORCA follow the geodesic route; ORCA reads exact pedestrian states and our pedestrians "
         "reciprocate, so it is far stronger here than in the paper. Habitat-official, Falcon and NavThinker are not "
@@ -396,6 +396,11 @@ def build_report(artifacts_root, report_dir, sim_cfg, eval_cfg, cfg: ReportConfi
     wm_params = sum(p.numel() for p in wm.parameters())
     main_lines, main_metrics = main_results_tables(root, methods, transfer)
     episodes = {"home": main_metrics["home"]["social_wm"]["episodes"]}
+    image_path = root / "eval" / "image_subgoal" / "social_wm" / "metrics.json"
+    if image_path.is_file():
+        n_image = io.read_json(image_path, "eval metrics")["episodes"]
+        if n_image != episodes["home"]:
+            episodes["home, image goals"] = n_image           # eval.image_episodes
     if transfer:
         episodes["transfer"] = main_metrics["transfer"]["social_wm"]["episodes"]
 
