@@ -306,7 +306,9 @@ profiles:
   default:   # scaled down for 2 CPU cores and a 25-minute training budget
     world_model: {tokens: 16, dim: 64, layers: 3, heads: 4, history_len: 4, horizon_len: 4}
     # lambda_id_imagined > 0 (not in the paper): the ID head also learns on imagined transitions, which the planner scores
-    train_wm: {pretrain_epochs: 5, joint_epochs: 6, windows_per_epoch: 8000, lr: 0.001, lambda_id: 0.5, lambda_id_imagined: 0.5, sigreg_projections: 64, val_windows: 1000, max_train_minutes: 7.0}
+    # 3 pretraining epochs: the trunk's teacher-forced val loss barely moves after epoch 3 (session 4); the ID head of the
+    # joint phase still improves at epoch 6
+    train_wm: {pretrain_epochs: 3, joint_epochs: 6, windows_per_epoch: 8000, lr: 0.001, lambda_id: 0.5, lambda_id_imagined: 0.5, sigreg_projections: 64, val_windows: 1000, max_train_minutes: 7.0}
     train_cvae: {epochs: 8, max_train_minutes: 4.0}   # base CVAE (2.9M parameters at M=16, D=64): ~3 min on 2 cores
     # the behaviour data's chunks hold one intent for 3-10 steps, so given the history the CVAE's
     # prior is peaked on "continue"; a warmer prior gives the planner real alternatives
@@ -314,11 +316,11 @@ profiles:
     # geodesic: our floorplans put walls between start and goal, where the paper's straight-line cost
     # stalls the 1 m chunks in a dead end (final_position: 36% timeouts with euclidean)
     planner: {proposal_temperature: 2.0, safety_metric: xy_whitened, position_distance: geodesic}
-    # image goals on 50 episodes: most of their episodes run to the 500-step limit, ~7 min per 50 on 2 cores
-    eval: {transfer_episodes: 50, image_episodes: 50}
-    # 12 episodes per ablation row (the first 12 of the image goals'); CEM at 16 / 2 / 4 is ~3x the CVAE's
-    # planning cost here (LeWM's 300 / 30 / 30 would take ~1 min per step on 2 cores)
-    ablations: {episodes: 12, cem: {samples: 16, iterations: 2, elites: 4}}
+    # image goals on the first 40 episodes: most of them run to the 500-step limit (~5 min per goal on 2 cores)
+    eval: {transfer_episodes: 50, image_episodes: 40}
+    # 10 episodes per closed-loop ablation row (the first 10 of the image goals'); CEM at 16 / 2 / 4 is ~3x the
+    # CVAE's planning cost here (LeWM's 300 / 30 / 30 would take ~1 min per step on 2 cores)
+    ablations: {episodes: 10, cem: {samples: 16, iterations: 2, elites: 4}}
     diffusion: {channels: [32, 64], cond_dim: 128, inference_steps: 8}   # 0.58M parameters
     train_diffusion: {epochs: 6, lr: 0.002, val_windows: 1000, max_train_minutes: 3.5}
     # LeWM at 64 px, ViT of 3 x 96: both variants ~5-6 min on 2 cores (the paper's ViT-tiny at 224 px is a GPU job)

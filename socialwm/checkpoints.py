@@ -1,4 +1,4 @@
-"""Self-describing model checkpoints, shared by the CVAE, the Diffusion Policy and the LeWM encoders.
+"""Self-describing model checkpoints, shared by the world model, the CVAE, the Diffusion Policy and the LeWM encoders.
 
 A checkpoint is one torch file: the model's `describe()` header (architecture, shapes, normaliser
 bounds), its weights on CPU, and an `extra` dict. Writes are atomic; reads turn a missing file into
@@ -54,3 +54,34 @@ def load_checkpoint(path, build: Callable[[dict], torch.nn.Module], what: str, k
     if isinstance(map_location, (str, torch.device)):
         model = model.to(map_location)
     return model
+
+
+# ---- resumable training state (<out>/checkpoint.pt of the trainers) ------------------------------
+def save_training_state(path, fingerprint: dict, model: torch.nn.Module, optimizer, epoch: int, step: int,
+                        history: list) -> None:
+    """What a resumed run needs (weights, optimiser, counters, history), keyed by the run's fingerprint."""
+    state = {"fingerprint": fingerprint, "epoch": epoch, "step": step, "history": history,
+             "model": model.state_dict(), "optimizer": optimizer.state_dict()}
+    with io.atomic_path(path) as tmp:
+        torch.save(state, tmp)
+
+
+def load_training_state(path, fingerprint: dict, model: torch.nn.Module, optimizer, device, name: str,
+                        log) -> tuple[int, int, list] | None:
+    """(epoch, step, history) after loading model and optimiser from `save_training_state`'s file when it
+    was made with the same fingerprint; None (start over, said in the log as `name`) when the file is
+    missing, unreadable or made with other settings."""
+    path = Path(path)
+    if not path.is_file():
+        return None
+    try:
+        state = torch.load(path, map_location=device, weights_only=False)
+        if state.get("fingerprint") != fingerprint:
+            log.info("%s: checkpoint %s was made with other settings; starting over", name, path)
+            return None
+        model.load_state_dict(state["model"])
+        optimizer.load_state_dict(state["optimizer"])
+        return state["epoch"], state["step"], state["history"]
+    except (RuntimeError, EOFError, OSError, KeyError, pickle.UnpicklingError) as err:
+        log.warning("%s: unreadable checkpoint %s (%s); starting over", name, path, err)
+        return None

@@ -121,13 +121,17 @@ def _update_run_json(report_dir: Path, profile: str, stage_name: str, seconds: f
     commit = git_commit()
     commits = run.get("stage_commits", {})
     commits[stage_name] = commit
+    starts = {k: v for k, v in run.get("stage_started", {}).items() if k in stages}
+    starts[stage_name] = started
     run.update(
         git_commit=commit,
         stage_commits=commits,
+        stage_started=starts,
         profile=profile,
         machine=machine_description(),
         stages=stages,
-        started=run.get("started", started),
+        # the first start among the stages on record (a committed run.json of an older run is not one)
+        started=min(starts.values()),
         finished=dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
     )
     io.write_json(path, run)

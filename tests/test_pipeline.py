@@ -144,3 +144,16 @@ def test_collection_resumes_after_an_interruption(tmp_path):
         for k, v in before.items():
             np.testing.assert_array_equal(z[k], v)
     assert [e["transitions"] for e in second] == [e["transitions"] for e in first]
+
+
+def test_run_json_starts_at_the_first_stage_of_this_run_not_a_committed_one(tmp_path):
+    from socialwm.pipeline import _update_run_json
+
+    (tmp_path / "run.json").write_text(json.dumps({"started": "2020-01-01T00:00:00+00:00",
+                                                   "stages": {"collect": 90.0, "report": 12.0}}))
+    _update_run_json(tmp_path, "default", "collect", 100.0, "2026-12-13T10:00:00+00:00")
+    _update_run_json(tmp_path, "default", "encode_cache", 400.0, "2026-12-13T10:02:00+00:00")
+    run = json.loads((tmp_path / "run.json").read_text())
+    assert run["started"] == "2026-12-13T10:00:00+00:00"
+    assert run["stages"] == {"collect": 100.0, "report": 12.0, "encode_cache": 400.0}  # report: its last run
+    assert set(run["stage_started"]) == {"collect", "encode_cache"}

@@ -24,7 +24,7 @@ from torch import nn
 from tqdm import tqdm
 
 from socialwm import io
-from socialwm.checkpoints import CheckpointError
+from socialwm.checkpoints import CheckpointError, load_training_state, save_training_state
 from socialwm.cvae.config import CVAEConfig, TrainCVAEConfig
 from socialwm.cvae.data import Contexts
 from socialwm.cvae.model import CVAE
@@ -88,25 +88,15 @@ class Trainer:
         return self.dir / "checkpoint.pt"
 
     def save_checkpoint(self) -> None:
-        state = {"fingerprint": self.fingerprint, "epoch": self.epoch, "step": self.step, "history": self.history,
-                 "model": self.model.state_dict(), "optimizer": self.optimizer.state_dict()}
-        with io.atomic_path(self.ckpt_path) as tmp:
-            torch.save(state, tmp)
+        save_training_state(self.ckpt_path, self.fingerprint, self.model, self.optimizer, self.epoch, self.step,
+                            self.history)
 
     def try_resume(self) -> bool:
-        if not self.ckpt_path.is_file():
+        state = load_training_state(self.ckpt_path, self.fingerprint, self.model, self.optimizer, self.device,
+                                    "train_cvae", log)
+        if state is None:
             return False
-        try:
-            state = torch.load(self.ckpt_path, map_location=self.device, weights_only=False)
-        except (RuntimeError, EOFError, OSError) as err:
-            log.warning("train_cvae: unreadable checkpoint %s (%s); starting over", self.ckpt_path, err)
-            return False
-        if state.get("fingerprint") != self.fingerprint:
-            log.info("train_cvae: checkpoint %s was made with other settings; starting over", self.ckpt_path)
-            return False
-        self.model.load_state_dict(state["model"])
-        self.optimizer.load_state_dict(state["optimizer"])
-        self.epoch, self.step, self.history = state["epoch"], state["step"], state["history"]
+        self.epoch, self.step, self.history = state
         log.info("train_cvae: resumed after epoch %d/%d", self.epoch, self.cfg.epochs)
         return True
 
@@ -264,17 +254,16 @@ def evaluate(model: CVAE, wm: WorldModel, contexts: Contexts, rows: np.ndarray, 
 # ------------------------------------------------------------------------------------------
 # the stage's entry point
 # ------------------------------------------------------------------------------------------
-def train_cvae(collect_dir, cache_dir, wm_path, out_dir, cvae_cfg: CVAEConfig, train_cfg: TrainCVAEConfig,
-               action_bounds=None, stop_after_epoch: int | None = None) -> dict:
-    """Train the CVAE proposer on the frozen world model at `wm_path`, then evaluate it on the val split.
-
-    T (history) and H (chunk length) are the world model's history_len / horizon_len. action_bounds:
-    optional ((fwd_min, -lat_max, -yaw_max), (fwd_max, lat_max, yaw_max)) that the world model's must
-    match. Writes out_dir/{checkpoint.pt, history.json, model.pt}. Returns {"history", "complete",
-    "truncated", "model_path", "evaluation" (see `evaluate`; None when incomplete), "examples",
-    "n_train_contexts", "n_val_contexts", "parameters", "train_s"}.
-    stop_after_epoch: stop after that many epochs (simulates an interruption)."""
-    out_dir, cfg = Path(out_dir), train_cfg
+def fit_on_frozen_latents(kind: str, collect_dir, cache_dir, wm_path, out_dir, model_cfg, cfg, build, finish,
+                          action_bounds=None, stop_after_epoch: int | None = None, logger: logging.Logger | None = None) -> dict:
+    """What training a proposer on the frozen world model's latents takes, whichever the proposer (the
+    CVAE here, the Diffusion Policy in socialwm.diffusion.train): the frozen world model (its action
+    bounds checked against `action_bounds`) and the contexts of both splits, with clear errors; the
+    fingerprint that a resumed checkpoint must match; the trainer's run under `cfg.max_train_minutes`;
+    history.json and model.pt. build(wm, train_c, val_c, device, fingerprint) -> (model, trainer);
+    finish(result, model, wm, train_c, val_c, trainer, device) fills the held-out evaluation of a
+    complete run. Runs at cfg.num_threads torch threads (0 = as set), restored on return."""
+    out_dir, logger = Path(out_dir), logger or log
     device = resolve_device(cfg.device)
     threads_before = torch.get_num_threads()
     if cfg.num_threads > 0:
@@ -291,15 +280,14 @@ def train_cvae(collect_dir, cache_dir, wm_path, out_dir, cvae_cfg: CVAEConfig, t
         if len(train_c) == 0 or len(val_c) == 0:
             raise ValueError(f"no contexts with a complete H={H}-step chunk in the {'train' if len(train_c) == 0 else 'val'} "
                              f"episodes; lower world_model.horizon_len or collect longer episodes")
-        log.info("train_cvae: %d train / %d val contexts, T=%d (history %d actions), H=%d, z %d x %d, device %s",
-                 len(train_c), len(val_c), T, T - 1, H, wm.cfg.tokens, wm.cfg.dim, device)
-        fingerprint = {"cvae": asdict(cvae_cfg),
+        logger.info("train_%s: %d train / %d val contexts, T=%d (history %d actions), H=%d, z %d x %d, device %s",
+                    kind, len(train_c), len(val_c), T, T - 1, H, wm.cfg.tokens, wm.cfg.dim, device)
+        fingerprint = {kind: asdict(model_cfg),
                        "train": {k: v for k, v in asdict(cfg).items()
                                  if k not in ("progress", "num_threads", "max_train_minutes", "eval_k", "device")},
                        "world_model_sha256": io.sha256_file(wm_path), "contexts": [len(train_c), len(val_c)]}
         torch.manual_seed(cfg.seed)
-        model = CVAE(cvae_cfg, wm.cfg.tokens, wm.cfg.dim, T, H, wm.actions.low.tolist(), wm.actions.high.tolist()).to(device)
-        trainer = Trainer(model, wm, train_c, val_c, cfg, out_dir, device, fingerprint)
+        model, trainer = build(wm, train_c, val_c, device, fingerprint)
         deadline = time.monotonic() + 60 * cfg.max_train_minutes if cfg.max_train_minutes > 0 else None
         history = trainer.run(deadline, stop_after_epoch)
         complete = trainer.epoch >= cfg.epochs or trainer.truncated
@@ -315,8 +303,32 @@ def train_cvae(collect_dir, cache_dir, wm_path, out_dir, cvae_cfg: CVAEConfig, t
             return result
         model.save(out_dir / "model.pt", epochs=trainer.epoch, truncated=trainer.truncated,
                    world_model=str(wm_path), world_model_sha256=fingerprint["world_model_sha256"])
-        result["evaluation"], result["examples"] = evaluate(model, wm, val_c, trainer.val_rows, cfg.eval_k,
-                                                            cfg.batch_size, cfg.seed, device)
+        finish(result, model, wm, train_c, val_c, trainer, device)
         return result
     finally:
         torch.set_num_threads(threads_before)
+
+
+def train_cvae(collect_dir, cache_dir, wm_path, out_dir, cvae_cfg: CVAEConfig, train_cfg: TrainCVAEConfig,
+               action_bounds=None, stop_after_epoch: int | None = None) -> dict:
+    """Train the CVAE proposer on the frozen world model at `wm_path`, then evaluate it on the val split.
+
+    T (history) and H (chunk length) are the world model's history_len / horizon_len. action_bounds:
+    optional ((fwd_min, -lat_max, -yaw_max), (fwd_max, lat_max, yaw_max)) that the world model's must
+    match. Writes out_dir/{checkpoint.pt, history.json, model.pt}. Returns {"history", "complete",
+    "truncated", "model_path", "evaluation" (see `evaluate`; None when incomplete), "examples",
+    "n_train_contexts", "n_val_contexts", "parameters", "train_s"}.
+    stop_after_epoch: stop after that many epochs (simulates an interruption)."""
+    cfg = train_cfg
+
+    def build(wm, train_c, val_c, device, fingerprint):
+        T, H = wm.cfg.history_len, wm.cfg.horizon_len
+        model = CVAE(cvae_cfg, wm.cfg.tokens, wm.cfg.dim, T, H, wm.actions.low.tolist(), wm.actions.high.tolist()).to(device)
+        return model, Trainer(model, wm, train_c, val_c, cfg, Path(out_dir), device, fingerprint)
+
+    def finish(result, model, wm, train_c, val_c, trainer, device):
+        result["evaluation"], result["examples"] = evaluate(model, wm, val_c, trainer.val_rows, cfg.eval_k,
+                                                            cfg.batch_size, cfg.seed, device)
+
+    return fit_on_frozen_latents("cvae", collect_dir, cache_dir, wm_path, out_dir, cvae_cfg, cfg, build, finish,
+                                 action_bounds, stop_after_epoch)

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import asdict, replace
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -23,12 +23,10 @@ from tqdm import tqdm
 
 from socialwm import io
 from socialwm.cvae.data import Contexts
-from socialwm.checkpoints import CheckpointError
-from socialwm.cvae.train import Trainer, _mean_pairwise, load_frozen_world_model, resolve_device
+from socialwm.cvae.train import Trainer, _mean_pairwise, fit_on_frozen_latents
 from socialwm.diffusion.config import DiffusionConfig, TrainDiffusionConfig
 from socialwm.diffusion.model import DiffusionPolicy
 from socialwm.kinematics import integrate_chunk
-from socialwm.wm.data import cache_shape, open_split
 from socialwm.wm.model import WorldModel
 from socialwm.wm.train import _seed, lr_factor
 
@@ -192,56 +190,23 @@ def train_diffusion(collect_dir, cache_dir, wm_path, out_dir, diff_cfg: Diffusio
     train_cfg.progress when given; log: the logger of the run's lines (default: this module's)."""
     out_dir, cfg = Path(out_dir), train_cfg if progress is None else replace(train_cfg, progress=progress)
     logger = log or logging.getLogger(__name__)
-    device = resolve_device(cfg.device)
-    threads_before = torch.get_num_threads()
-    if cfg.num_threads > 0:
-        torch.set_num_threads(cfg.num_threads)
-    try:
-        wm = load_frozen_world_model(wm_path, device, action_bounds)
+
+    def build(wm, train_c, val_c, device, fingerprint):
         T, H = wm.cfg.history_len, wm.cfg.horizon_len
-        train_shards, val_shards = open_split(collect_dir, cache_dir, "train"), open_split(collect_dir, cache_dir, "val")
-        m_c, c = cache_shape(train_shards)
-        if (m_c, c) != (wm.cache_tokens, wm.token_dim):
-            raise CheckpointError(f"{wm_path}: the world model reads {wm.cache_tokens} x {wm.token_dim} cached tokens, "
-                                  f"the encode cache holds {m_c} x {c}; rerun stage 03 (make train_wm)")
-        train_c, val_c = Contexts(train_shards, T, H), Contexts(val_shards, T, H)
-        if len(train_c) == 0 or len(val_c) == 0:
-            raise ValueError(f"no contexts with a complete H={H}-step chunk in the {'train' if len(train_c) == 0 else 'val'} "
-                             f"episodes; lower world_model.horizon_len or collect longer episodes")
-        logger.info("train_diffusion: %d train / %d val contexts, T=%d (history %d actions), H=%d, z %d x %d, device %s",
-                 len(train_c), len(val_c), T, T - 1, H, wm.cfg.tokens, wm.cfg.dim, device)
-        fingerprint = {"diffusion": asdict(diff_cfg),
-                       "train": {k: v for k, v in asdict(cfg).items()
-                                 if k not in ("progress", "num_threads", "max_train_minutes", "eval_k", "device")},
-                       "world_model_sha256": io.sha256_file(wm_path), "contexts": [len(train_c), len(val_c)]}
-        torch.manual_seed(cfg.seed)
         model = DiffusionPolicy(diff_cfg, wm.cfg.tokens, wm.cfg.dim, T, H, wm.actions.low.tolist(),
                                 wm.actions.high.tolist()).to(device)
-        trainer = DiffusionTrainer(model, wm, train_c, val_c, cfg, out_dir, device, fingerprint, logger=logger)
-        deadline = time.monotonic() + 60 * cfg.max_train_minutes if cfg.max_train_minutes > 0 else None
-        history = trainer.run(deadline, stop_after_epoch)
-        complete = trainer.epoch >= cfg.epochs or trainer.truncated
-        train_s = round(sum(h["seconds"] for h in history), 2)
-        io.write_json(out_dir / "history.json", {"epochs": cfg.epochs, "history": history, "truncated": trainer.truncated,
-                                                 "windows_per_epoch": trainer.per_epoch,
-                                                 "steps_per_epoch": trainer.steps_per_epoch})
-        parameters = sum(p.numel() for p in model.parameters())
-        result = {"history": history, "complete": bool(complete), "truncated": trainer.truncated,
-                  "model_path": out_dir / "model.pt", "evaluation": None, "examples": {},
-                  "n_train_contexts": len(train_c), "n_val_contexts": len(val_c),
-                  "parameters": parameters, "train_s": train_s}
-        if not complete:
-            return result
-        model.save(out_dir / "model.pt", epochs=trainer.epoch, truncated=trainer.truncated,
-                   world_model=str(wm_path), world_model_sha256=fingerprint["world_model_sha256"])
+        return model, DiffusionTrainer(model, wm, train_c, val_c, cfg, out_dir, device, fingerprint, logger=logger)
+
+    def finish(result, model, wm, train_c, val_c, trainer, device):
         ev, result["examples"] = evaluate(model, wm, val_c, trainer.val_rows, cfg.eval_k, cfg.batch_size, cfg.seed, device)
         result["evaluation"] = ev
+        history = result["history"]
         last = history[-1]["val"] if history else {}
         io.write_json(out_dir / "summary.json", {
             **ev, "val_mse": last.get("loss"), "val_x0_l1": last.get("x0_l1"), "epochs": len(history),
-            "truncated": trainer.truncated, "parameters": parameters, "n_train_contexts": len(train_c),
-            "n_val_contexts": len(val_c), "history_len": T, "horizon_len": H, "train_s": train_s,
-            "device": str(device), "world_model": str(wm_path)})
-        return result
-    finally:
-        torch.set_num_threads(threads_before)
+            "truncated": trainer.truncated, "parameters": result["parameters"], "n_train_contexts": len(train_c),
+            "n_val_contexts": len(val_c), "history_len": wm.cfg.history_len, "horizon_len": wm.cfg.horizon_len,
+            "train_s": result["train_s"], "device": str(device), "world_model": str(wm_path)})
+
+    return fit_on_frozen_latents("diffusion", collect_dir, cache_dir, wm_path, out_dir, diff_cfg, cfg, build, finish,
+                                 action_bounds, stop_after_epoch, logger)

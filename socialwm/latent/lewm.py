@@ -32,7 +32,7 @@ from torch import nn
 from tqdm import tqdm
 
 from socialwm import io
-from socialwm.checkpoints import load_checkpoint, save_checkpoint
+from socialwm.checkpoints import load_checkpoint, load_training_state, save_checkpoint, save_training_state
 from socialwm.encoders.base import IMAGENET_MEAN, IMAGENET_STD
 from socialwm.latent.config import LEWM_FIELDS, LatentAblationConfig
 from socialwm.latent.frames import PixelWindows
@@ -210,18 +210,10 @@ def train_lewm(variant: str, train: PixelWindows, val: PixelWindows, cfg: Latent
                    "config": {k: v for k, v in asdict(cfg).items() if k in LEWM_FIELDS}}
     ckpt = out_dir / "checkpoint.pt"
     epoch, step, history = 0, 0, []
-    if ckpt.is_file():
-        try:
-            state = torch.load(ckpt, map_location=device, weights_only=False)
-            if state.get("fingerprint") == fingerprint:
-                model.load_state_dict(state["model"])
-                optimizer.load_state_dict(state["optimizer"])
-                epoch, step, history = state["epoch"], state["step"], state["history"]
-                log.info("LeWM-%s: resumed after epoch %d/%d", variant, epoch, cfg.epochs)
-            else:
-                log.info("LeWM-%s: checkpoint %s was made with other settings; training from scratch", variant, ckpt)
-        except (RuntimeError, EOFError, OSError, KeyError) as err:
-            log.warning("LeWM-%s: unreadable checkpoint %s (%s); training from scratch", variant, ckpt, err)
+    state = load_training_state(ckpt, fingerprint, model, optimizer, device, f"LeWM-{variant}", log)
+    if state is not None:
+        epoch, step, history = state
+        log.info("LeWM-%s: resumed after epoch %d/%d", variant, epoch, cfg.epochs)
     deadline = time.monotonic() + 60 * cfg.max_train_minutes if cfg.max_train_minutes > 0 else None
     truncated = False
     val_rows = np.random.default_rng(_seed(cfg.seed, "lewm-val")).permutation(len(val))[:cfg.val_windows or len(val)]
@@ -265,10 +257,7 @@ def train_lewm(variant: str, train: PixelWindows, val: PixelWindows, cfg: Latent
                  "emb std %.3f  %.0fs", variant, epoch, cfg.epochs, train_stats["loss"], train_stats["tf"],
                  train_stats["sig"], val_stats["tf"], val_stats["tf_copy"], val_stats["sig"], val_stats["emb_std"],
                  history[-1]["seconds"])
-        state = {"fingerprint": fingerprint, "epoch": epoch, "step": step, "history": history,
-                 "model": model.state_dict(), "optimizer": optimizer.state_dict()}
-        with io.atomic_path(ckpt) as tmp:
-            torch.save(state, tmp)
+        save_training_state(ckpt, fingerprint, model, optimizer, epoch, step, history)
         if stop_after_epoch is not None and epoch >= stop_after_epoch:
             break
     complete = epoch >= cfg.epochs or truncated

@@ -297,9 +297,10 @@ def setting_section(profile: str, run: dict, stats: dict, manifest: dict, wm_cfg
     data = paper_numbers()["data"]
     cam = sim_cfg.camera
     commits = run.get("stage_commits") or {}
+    timed = {name: sec for name, sec in (run.get("stages") or {}).items() if name != "report"}  # this stage: not yet
     stage_rows = [[name, f"{sec:.0f}", f"{sec / 60:.1f}", f"`{commits[name]}`" if name in commits else "-"]
-                  for name, sec in (run.get("stages") or {}).items()]
-    total = sum((run.get("stages") or {}).values())
+                  for name, sec in timed.items()]
+    total = sum(timed.values())
     stage_rows.append(["**total**", f"{total:.0f}", f"{total / 60:.1f}", ""])
     enc = f"{manifest['encoder']} (frozen; `{manifest['weights']['file']}`, sha256 {manifest['weights']['sha256'][:12]}...)"
     facts = [["profile", f"`{profile}`"], ["git commit (last stage run)", f"`{run.get('git_commit', 'unknown')}`"],
@@ -345,7 +346,8 @@ def setting_section(profile: str, run: dict, stats: dict, manifest: dict, wm_cfg
             + (" (on the scene map, walls only; the paper's eq. 9 is Euclidean)" if p.position_distance != "euclidean"
                else "") + ".")
     return (["## Setting", "", md_table(["", "value"], facts), "",
-             "Wall time of each stage's last run (`run.json`; this report stage itself is added after it finishes):", "",
+             "Wall time of each stage's last run (`run.json`; this report stage is added there when it finishes, "
+             "after this table is written):", "",
              md_table(["stage", "seconds", "minutes", "git commit"], stage_rows), "",
              "### How this setting differs from the paper's", ""] + [f"- {d}" for d in diffs] + [""])
 

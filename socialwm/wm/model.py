@@ -24,13 +24,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict
-from pathlib import Path
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-from socialwm import io
+from socialwm.checkpoints import load_checkpoint, save_checkpoint
 from socialwm.wm.config import WorldModelConfig
 
 CHECKPOINT_FORMAT = 1
@@ -290,23 +289,14 @@ class WorldModel(nn.Module):
 
     def save(self, path, **extra) -> None:
         """Self-describing checkpoint: architecture, normaliser bounds, weights (+ extra metadata)."""
-        payload = {**self.describe(), "state_dict": {k: v.detach().cpu() for k, v in self.state_dict().items()},
-                   "extra": extra}
-        with io.atomic_path(path) as tmp:
-            torch.save(payload, tmp)
+        save_checkpoint(self, path, **extra)
 
 
 def load_world_model(path, map_location="cpu") -> WorldModel:
     """Rebuild a WorldModel from `save`'s file (eval mode)."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: world-model checkpoint missing; run stage 03 (make train_wm)")
-    try:
-        payload = torch.load(path, map_location=map_location, weights_only=False)
-        cfg = WorldModelConfig(**payload["config"])
-        model = WorldModel(cfg, payload["token_dim"], payload["cache_tokens"], payload["action_low"], payload["action_high"])
-        model.load_state_dict(payload["state_dict"])
-    except (KeyError, RuntimeError, EOFError, TypeError, ValueError) as err:
-        raise ValueError(f"{path}: corrupt or incompatible world-model checkpoint ({err}); rerun stage 03") from None
-    model.extra = payload.get("extra", {})
-    return model.eval()
+    def build(payload):
+        return WorldModel(WorldModelConfig(**payload["config"]), payload["token_dim"], payload["cache_tokens"],
+                          payload["action_low"], payload["action_high"])
+
+    return load_checkpoint(path, build, "world-model", missing_hint="run stage 03 (make train_wm)",
+                           corrupt_hint="rerun stage 03 (make train_wm)", map_location=map_location).eval()

@@ -32,6 +32,7 @@ from torch import nn
 from tqdm import tqdm
 
 from socialwm import io
+from socialwm.checkpoints import load_training_state, save_training_state
 from socialwm.wm.config import TrainWMConfig, WorldModelConfig
 from socialwm.wm.data import Windows, cache_shape, open_split
 from socialwm.wm.model import WorldModel
@@ -186,25 +187,15 @@ class Phase:
     def save_checkpoint(self) -> None:
         if self.rank != 0:
             return
-        state = {"fingerprint": self.fingerprint, "epoch": self.epoch, "step": self.step, "history": self.history,
-                 "model": self.model.state_dict(), "optimizer": self.optimizer.state_dict()}
-        with io.atomic_path(self.ckpt_path) as tmp:
-            torch.save(state, tmp)
+        save_training_state(self.ckpt_path, self.fingerprint, self.model, self.optimizer, self.epoch, self.step,
+                            self.history)
 
     def try_resume(self) -> bool:
-        if not self.ckpt_path.is_file():
+        state = load_training_state(self.ckpt_path, self.fingerprint, self.model, self.optimizer, self.device,
+                                    self.name, log)
+        if state is None:
             return False
-        try:
-            state = torch.load(self.ckpt_path, map_location=self.device, weights_only=False)
-        except (RuntimeError, EOFError, OSError) as err:
-            log.warning("%s: unreadable checkpoint %s (%s); starting the phase over", self.name, self.ckpt_path, err)
-            return False
-        if state.get("fingerprint") != self.fingerprint:
-            log.info("%s: checkpoint %s was made with other settings; starting the phase over", self.name, self.ckpt_path)
-            return False
-        self.model.load_state_dict(state["model"])
-        self.optimizer.load_state_dict(state["optimizer"])
-        self.epoch, self.step, self.history = state["epoch"], state["step"], state["history"]
+        self.epoch, self.step, self.history = state
         log.info("%s: resumed after epoch %d/%d", self.name, self.epoch, self.epochs)
         return True
 
