@@ -306,9 +306,7 @@ profiles:
   default:   # scaled down for 2 CPU cores and a 25-minute training budget
     world_model: {tokens: 16, dim: 64, layers: 3, heads: 4, history_len: 4, horizon_len: 4}
     # lambda_id_imagined > 0 (not in the paper): the ID head also learns on imagined transitions, which the planner scores
-    # 3 pretraining epochs: the trunk's teacher-forced val loss barely moves after epoch 3 (session 4); the ID head of the
-    # joint phase still improves at epoch 6
-    train_wm: {pretrain_epochs: 3, joint_epochs: 6, windows_per_epoch: 8000, lr: 0.001, lambda_id: 0.5, lambda_id_imagined: 0.5, sigreg_projections: 64, val_windows: 1000, max_train_minutes: 7.0}
+    train_wm: {pretrain_epochs: 5, joint_epochs: 6, windows_per_epoch: 8000, lr: 0.001, lambda_id: 0.5, lambda_id_imagined: 0.5, sigreg_projections: 64, val_windows: 1000, max_train_minutes: 7.0}
     train_cvae: {epochs: 8, max_train_minutes: 4.0}   # base CVAE (2.9M parameters at M=16, D=64): ~3 min on 2 cores
     # the behaviour data's chunks hold one intent for 3-10 steps, so given the history the CVAE's
     # prior is peaked on "continue"; a warmer prior gives the planner real alternatives
