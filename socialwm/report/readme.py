@@ -398,11 +398,9 @@ def build_report(artifacts_root, report_dir, sim_cfg, eval_cfg, cfg: ReportConfi
     wm_params = sum(p.numel() for p in wm.parameters())
     main_lines, main_metrics = main_results_tables(root, methods, transfer)
     episodes = {"home": main_metrics["home"]["social_wm"]["episodes"]}
-    image_path = root / "eval" / "image_subgoal" / "social_wm" / "metrics.json"
-    if image_path.is_file():
-        n_image = io.read_json(image_path, "eval metrics")["episodes"]
-        if n_image != episodes["home"]:
-            episodes["home, image goals"] = n_image           # eval.image_episodes
+    image = read_optional(root / "eval" / "image_subgoal" / "social_wm" / "metrics.json")
+    if image is not None and image["episodes"] != episodes["home"]:
+        episodes["home, image goals"] = image["episodes"]      # eval.image_episodes
     if transfer:
         episodes["transfer"] = main_metrics["transfer"]["social_wm"]["episodes"]
 
