@@ -57,7 +57,7 @@ collect:                   # stage 01 (paper section 4.2)
   p_toward_human: 0.05
   chunk_min_steps: 3
   chunk_max_steps: 10
-  action_noise: 0.15
+  action_noise: 0.15       # Gaussian noise, fraction of each bound (wait and turn chunks: yaw only)
   calibration_episodes: 100  # eval-mode episodes for the A* / stand-still collision rates
 
 encoder:                   # frozen pretrained visual encoder (SPEC section 5)

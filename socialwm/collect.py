@@ -35,6 +35,13 @@ import numpy as np
 from socialwm import io
 
 CHUNK_MODES = ("proceed", "turn", "wait", "bypass", "toward_human")
+# In-place intents command no translation at all (as Habitat's stop and turn actions): noise
+# perturbs their yaw only. A few centimetres of translation noise on a wait that the gate then cuts
+# to zero makes a "blocked" label no image can resolve (a 2-3 cm command barely changes the frame).
+IN_PLACE_MODES = ("turn", "wait")
+# Bumped when the behaviour policy changes what it commands, so that shards of an older policy
+# are not kept on a rerun with the same configuration.
+BEHAVIOUR_VERSION = 2
 
 
 @dataclass(frozen=True)
@@ -122,13 +129,16 @@ class BehaviourPolicy:
                 fwd = self.high[0] if abs(bearing) < 0.6 else 0.3 * self.high[0]
                 action = np.array([fwd, 0.0, np.clip(bearing, -self.high[2], self.high[2])])
         noise = self.rng.normal(0.0, self.cfg.action_noise, 3) * (self.high - self.low) / 2
+        if self.mode in IN_PLACE_MODES:
+            noise[:2] = 0.0
         return np.clip(action + noise, self.low, self.high).astype(np.float32)
 
 
 def config_hash(sim_cfg, cfg: CollectConfig) -> str:
     from socialwm.config import to_dict
 
-    blob = json.dumps({"sim": to_dict(sim_cfg), "collect": to_dict(cfg)}, sort_keys=True)
+    blob = json.dumps({"sim": to_dict(sim_cfg), "collect": to_dict(cfg), "behaviour": BEHAVIOUR_VERSION},
+                      sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 

@@ -71,6 +71,28 @@ def test_the_gate_blocks_a_realistic_share_of_transitions():
     assert 0.10 <= blocked / transitions <= 0.25, blocked / transitions
 
 
+def test_in_place_intents_command_no_translation():
+    """Wait and turn chunks carry yaw noise only: no few-centimetre command for the gate to cut."""
+    params = load_params(ROOT / "params.yaml", "default")
+    sim_cfg = dataclasses.replace(params["sim"], n_scenes=2,
+                                  camera=dataclasses.replace(params["sim"].camera, width=16, height=16))
+    env = SocialNavEnv(sim_cfg, mode="collect")
+    policy = BehaviourPolicy(sim_cfg.robot, params["collect"], np.random.default_rng(0))
+    _, info = env.reset(seed=0, options={"scene_index": 0})
+    seen = {}
+    for _ in range(400):
+        action = policy.act(info)
+        seen.setdefault(policy.mode, []).append(action)
+        _, _, terminated, truncated, info = env.step(action)
+        if terminated or truncated:
+            _, info = env.reset(seed=1, options={"scene_index": 1})
+    for mode in ("wait", "turn"):
+        actions = np.asarray(seen[mode])
+        assert np.all(actions[:, :2] == 0.0), mode
+        assert np.any(actions[:, 2] != 0.0), mode          # the yaw noise stays
+    assert np.any(np.abs(np.asarray(seen["proceed"])[:, 1]) > 0.0)   # moving intents keep their translation noise
+
+
 def test_summary_counts_match_the_shards(shard):
     _, entry = shard
     stats = summarise([entry])
