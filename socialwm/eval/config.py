@@ -57,6 +57,11 @@ class PlannerConfig:
     num_threads: int = field(default=1, metadata={"min": 0, "max": 256})
     device: str = field(default="cpu", metadata={"choices": ["auto", "cpu", "cuda"]})
 
+    def proposals(self) -> str:
+        """The CVAE candidates in words, for the reports: 'K=8 CVAE chunks (prior temperature 2, ...)'."""
+        return (f"K={self.candidates} CVAE chunks (prior temperature {self.proposal_temperature:g}"
+                + (", the paper samples the plain prior)" if self.proposal_temperature != 1 else ")"))
+
     def __post_init__(self):
         check_bounds(self)
 

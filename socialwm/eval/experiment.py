@@ -123,8 +123,8 @@ def differences(run, n_episodes: int) -> list[str]:
         "A* and ORCA follow the geodesic route on the map. ORCA also reads every pedestrian's exact position and "
         "velocity, and our pedestrians are ORCA agents that avoid the robot too, so our ORCA is far stronger than "
         "the paper's (whose humanoids do not reciprocate).",
-        f"Social-WM sees only its camera, its pose and the goal. Planner: K={planner.candidates} CVAE chunks "
-        f"(prior temperature {planner.proposal_temperature}), c_safe residual '{planner.safety_metric}'"
+        f"Social-WM sees only its camera, its pose and the goal. Planner: {planner.proposals()}, "
+        f"c_safe residual '{planner.safety_metric}'"
         + (" (the paper's plain xy norm)" if planner.safety_metric == "xy" else
            " (each axis scaled by the ID head's predicted std; the paper uses the plain xy norm)")
         + f", tau = {tau['tau']:.3f} ({tau['rule']}), fallback '{planner.fallback}'.",

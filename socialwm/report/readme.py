@@ -337,9 +337,7 @@ def setting_section(profile: str, run: dict, stats: dict, manifest: dict, wm_cfg
     if planner_cfg is not None:
         p = planner_cfg
         diffs.append(
-            f"**Planner**: K={p.candidates} CVAE chunks, prior temperature {p.proposal_temperature:g}"
-            + (" (the paper samples the plain prior)" if p.proposal_temperature != 1 else "")
-            + f"; c_safe residual `{p.safety_metric}`"
+            f"**Planner**: {p.proposals()}; c_safe residual `{p.safety_metric}`"
             + (" (each axis scaled by the ID head's predicted std; the paper's plain xy norm is `xy`)"
                if p.safety_metric != "xy" else "")
             + f"; position goals' distance `{p.position_distance}`"
