@@ -145,8 +145,9 @@ train_cvae:                # stage 04: trained on the frozen social_wm latents
 planner:                   # propose-imagine-evaluate-select (paper section 3.6)
   candidates: 8            # K chunks per step (H = world_model.horizon_len)
   tau: null                # admissibility threshold on c_safe; null = calibrated on validation chunks
-  tau_rule: youden         # youden (max TPR - FPR, blocked vs free chunks) | free_quantile
+  tau_rule: youden         # youden (max TPR - FPR, blocked vs free chunks) | free_quantile | blocked_recall
   tau_free_quantile: 0.9   # for free_quantile: share of free validation chunks kept admissible
+  tau_blocked_recall: 0.9  # for blocked_recall: share of blocked validation chunks rejected
   calibration_chunks: 4000 # validation chunks scored to calibrate tau (0 = all)
   safety_metric: xy        # c_safe's residual: xy (paper eq. 7) | xy_whitened (axes scaled by the ID's predicted std)
   fallback: wait           # no admissible candidate: wait (stand still) | min_residual
@@ -313,7 +314,9 @@ profiles:
     # xy_whitened: chunk-level AUROC of c_safe on validation 0.83 against 0.79 for the paper's plain xy norm
     # geodesic: our floorplans put walls between start and goal, where the paper's straight-line cost
     # stalls the 1 m chunks in a dead end (final_position: 36% timeouts with euclidean)
-    planner: {proposal_temperature: 2.0, safety_metric: xy_whitened, position_distance: geodesic}
+    # tau: the highest threshold that rejects 90% of the blocked validation chunks (Youden's point rejects 79%)
+    planner: {proposal_temperature: 2.0, safety_metric: xy_whitened, position_distance: geodesic,
+              tau_rule: blocked_recall, tau_blocked_recall: 0.9}
     # image goals on the first 40 episodes: most of them run to the 500-step limit (~5 min per goal on 2 cores)
     eval: {transfer_episodes: 50, image_episodes: 40}
     # 10 episodes per closed-loop ablation row (the first 10 of the image goals'); CEM at 16 / 2 / 4 is ~3x the

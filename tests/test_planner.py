@@ -150,6 +150,13 @@ def test_tau_calibration_separates_blocked_from_free_chunks():
     assert youden["reject_free"] == 0.0 and youden["reject_blocked"] == 1.0
     q = pick_tau(c_safe, labels, "free_quantile", 0.9)
     assert q["tau"] == pytest.approx(np.quantile(free, 0.9)) and q["reject_free"] == pytest.approx(0.1, abs=0.01)
+    # overlapping scores: the recall rule moves tau below Youden's point to reject 95% of the blocked chunks
+    free, blocked = rng.normal(0.3, 0.1, 500), rng.normal(0.6, 0.15, 200)
+    c_safe, labels = np.concatenate([free, blocked]), np.r_[np.zeros(500, bool), np.ones(200, bool)]
+    youden, recall = pick_tau(c_safe, labels, "youden"), pick_tau(c_safe, labels, "blocked_recall", blocked_recall=0.95)
+    assert recall["reject_blocked"] >= 0.95 > youden["reject_blocked"] and recall["tau"] < youden["tau"]
+    assert recall["tau"] == blocked[blocked <= recall["tau"]].max()      # the highest such threshold: a blocked score
+    assert np.mean(blocked > recall["tau"]) < 0.95                        # one step higher and the recall is lost
 
 
 @pytest.mark.parametrize("conditioning", ["adaln_zero", "concat"])

@@ -10,7 +10,7 @@ from typing import Optional
 from socialwm.encoders.config import check_bounds
 
 METHODS = ("social_wm", "astar", "orca")
-TAU_RULES = ("youden", "free_quantile")
+TAU_RULES = ("youden", "free_quantile", "blocked_recall")
 POSITION_DISTANCES = ("euclidean", "geodesic")
 POSITION_GOALS = ("final_position", "position_subgoal")
 
@@ -24,7 +24,9 @@ class PlannerConfig:
     units), null = calibrated on validation chunks by `tau_rule`: 'youden' maximises TPR - FPR of
     c_safe for "the recorded chunk holds a blocked step" against "it does not"; 'free_quantile'
     takes the `tau_free_quantile` quantile of c_safe over fully free chunks (that share of
-    realizable chunks stays admissible). calibration_chunks: validation chunks scored (0 = all).
+    realizable chunks stays admissible); 'blocked_recall' takes the highest threshold that rejects at
+    least `tau_blocked_recall` of the blocked chunks (missing a block costs more than a needless
+    rejection). calibration_chunks: validation chunks scored (0 = all).
     safety_metric: the per-transition residual inside c_safe: 'xy' (the paper's ||a - I(.)||_xy) or
     'xy_whitened' (each axis divided by the ID head's predicted standard deviation).
     fallback when no candidate is admissible: 'wait' (no translation, no turn: the robot yields)
@@ -46,6 +48,7 @@ class PlannerConfig:
     tau: Optional[float] = field(default=None, metadata={"min": 0.0})
     tau_rule: str = field(default="youden", metadata={"choices": list(TAU_RULES)})
     tau_free_quantile: float = field(default=0.9, metadata={"min": 0.5, "max": 1.0})
+    tau_blocked_recall: float = field(default=0.9, metadata={"min": 0.5, "max": 1.0})
     calibration_chunks: int = field(default=4000, metadata={"min": 0})
     safety_metric: str = field(default="xy", metadata={"choices": ["xy", "xy_whitened"]})
     fallback: str = field(default="wait", metadata={"choices": ["wait", "min_residual"]})

@@ -41,8 +41,8 @@ def planner_tau(run, log) -> dict:
     planner = run.params["planner"]
     wm_path = checkpoints(run)["wm_path"]
     key = {"wm": file_digest(wm_path), "planner": {k: v for k, v in to_dict(planner).items()
-                                                   if k in ("tau", "tau_rule", "tau_free_quantile", "calibration_chunks",
-                                                            "safety_metric")}}
+                                                   if k in ("tau", "tau_rule", "tau_free_quantile", "tau_blocked_recall",
+                                                            "calibration_chunks", "safety_metric")}}
     path = run.artifacts_root / "eval" / "planner_calibration.json"
     if path.exists():
         cached = io.read_json(path, "planner calibration")

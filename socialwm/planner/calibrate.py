@@ -7,7 +7,10 @@ planner does at run time, and c_safe is computed from the imagined transitions. 
 
 - 'youden': the c_safe threshold maximising TPR - FPR (blocked chunks rejected minus free chunks
   rejected) over the validation chunks, or
-- 'free_quantile': the given quantile of c_safe over fully free chunks.
+- 'free_quantile': the given quantile of c_safe over fully free chunks, or
+- 'blocked_recall': the highest threshold that still rejects the given share of blocked chunks
+  (a safety-first operating point: Youden's J weighs a missed block and a needless rejection alike,
+  where a missed block in closed loop is a collision and a needless rejection a slower chunk).
 
 The result (tau, the chunk-level AUROC of c_safe, the rejection rates at tau) is what stage 04
 writes to planner_calibration.json.
@@ -43,7 +46,8 @@ def chunk_safety_costs(wm, val_shards, max_chunks: int = 0, batch_size: int = 25
     return np.concatenate(costs), np.concatenate(labels)
 
 
-def pick_tau(c_safe: np.ndarray, blocked: np.ndarray, rule: str = "youden", free_quantile: float = 0.9) -> dict:
+def pick_tau(c_safe: np.ndarray, blocked: np.ndarray, rule: str = "youden", free_quantile: float = 0.9,
+             blocked_recall: float = 0.9) -> dict:
     """tau and its operating point from chunk costs and labels (module docstring)."""
     from sklearn.metrics import roc_auc_score, roc_curve
 
@@ -58,8 +62,12 @@ def pick_tau(c_safe: np.ndarray, blocked: np.ndarray, rule: str = "youden", free
         best = int(np.argmax(tpr - fpr))
         tau = float(thr[best]) if np.isfinite(thr[best]) else float(c_safe.max())
         # roc_curve's thresholds are inclusive (score >= thr is "blocked"); admissible is c_safe < tau
+    elif rule == "blocked_recall":
+        scores = np.sort(c_safe[blocked])                      # rejected: c_safe >= tau
+        need = int(np.ceil(blocked_recall * len(scores) - 1e-9))
+        tau = float(scores[len(scores) - max(need, 1)])
     else:
-        raise ValueError(f"tau_rule must be 'youden' or 'free_quantile', got {rule!r}")
+        raise ValueError(f"tau_rule must be 'youden', 'free_quantile' or 'blocked_recall', got {rule!r}")
     rejected = c_safe >= tau
     return {"tau": tau, "rule": rule, "chunks": int(len(c_safe)), "blocked_chunks": int(blocked.sum()),
             "auroc_chunks": auroc,
@@ -73,7 +81,8 @@ def calibrate_tau(wm, val_shards, planner_cfg, device="cpu") -> dict:
     """tau from planner_cfg.tau when given, else calibrated on val_shards by planner_cfg.tau_rule."""
     c_safe, blocked = chunk_safety_costs(wm, val_shards, planner_cfg.calibration_chunks, device=device,
                                          metric=planner_cfg.safety_metric)
-    result = pick_tau(c_safe, blocked, planner_cfg.tau_rule, planner_cfg.tau_free_quantile)
+    result = pick_tau(c_safe, blocked, planner_cfg.tau_rule, planner_cfg.tau_free_quantile,
+                      planner_cfg.tau_blocked_recall)
     if planner_cfg.tau is not None:
         result.update(calibrated_tau=result["tau"], tau=float(planner_cfg.tau), rule="fixed in params")
         rejected = c_safe >= planner_cfg.tau
