@@ -20,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from socialwm.eval.config import TAU_RULES
 from socialwm.planner.select import safety_cost
 from socialwm.wm.data import Windows
 
@@ -67,7 +68,7 @@ def pick_tau(c_safe: np.ndarray, blocked: np.ndarray, rule: str = "youden", free
         need = int(np.ceil(blocked_recall * len(scores) - 1e-9))
         tau = float(scores[len(scores) - max(need, 1)])
     else:
-        raise ValueError(f"tau_rule must be 'youden', 'free_quantile' or 'blocked_recall', got {rule!r}")
+        raise ValueError(f"tau_rule must be one of {TAU_RULES}, got {rule!r}")
     rejected = c_safe >= tau
     return {"tau": tau, "rule": rule, "chunks": int(len(c_safe)), "blocked_chunks": int(blocked.sum()),
             "auroc_chunks": auroc,
