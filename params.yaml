@@ -30,6 +30,9 @@ sim:                       # the 2D crowd simulator (SPEC section 3)
     min_count: 0
     max_count: 6
     transfer_max_count: 8
+    robot_awareness: 0.7    # humans' ORCA sees the robot as a disc of 0.7 x (robot radius + 0.2 m)
+    robot_clearance_m: 0.57 # no human steps closer to the robot's centre (0.55 contact + 2 cm; 0 = off:
+                            # pedestrians then walk into a robot that stands still)
   episode:
     geodesic_min_m: 3.0
     geodesic_max_m: 12.0

@@ -55,4 +55,5 @@ def calibrate(sim_cfg, n_episodes: int, seed: int = 0, split: str = "test") -> d
         route_follower_sr=agg["route_follower"]["SR"],
         stand_still_hcoll=agg["stand_still"]["H-Coll"],
         stand_still_ci95=agg["stand_still"]["ci95"]["H-Coll"],
+        robot_clearance_m=cfg.humans.robot_clearance_m,
     )

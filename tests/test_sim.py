@@ -262,3 +262,29 @@ def test_replay_in_the_same_env_after_other_episodes_is_identical():
         other = dict(core.reset(np.random.default_rng(10 + s), scene_index=1) and core.episode_spec())
         run(dict(other, humans=other["humans"][:1 + s]))
     np.testing.assert_array_equal(run(spec), first)
+
+
+def test_pedestrians_never_walk_into_a_standing_robot():
+    # ORCA leaves half of each avoidance to the robot; a robot that stands still never takes it,
+    # so without robot_clearance_m pedestrians walk into it (4 of these 12 episodes)
+    def stand(clearance):
+        cfg = SimConfig(camera=SMALL_CAM, split="test", n_scenes=4,
+                        humans=HumanConfig(min_count=6, robot_clearance_m=clearance))
+        env = SocialNavEnv(cfg, mode="eval", render_obs=False)
+        hits, closest = 0, np.inf
+        for ep in range(12):
+            env.reset(seed=ep)
+            for _ in range(200):
+                _, _, term, trunc, info = env.step(np.zeros(3, np.float32))
+                closest = min(closest, info["min_human_dist"])
+                if term or trunc:
+                    break
+            hits += info["collision"]
+        return hits, closest
+
+    default = HumanConfig().robot_clearance_m
+    assert default >= EpisodeConfig().collision_dist_m
+    hits, closest = stand(default)
+    assert hits == 0 and closest >= default - 1e-6
+    hits, closest = stand(0.0)
+    assert hits >= 1 and closest < EpisodeConfig().collision_dist_m

@@ -106,6 +106,12 @@ def write_collect_report(stats: dict, entries: list[dict], collect_dir: Path, re
                 ["standing still", calibration["stand_still_hcoll"], _ci(calibration.get("stand_still_ci95")), "-"],
             ]), "",
         ]
+        clearance = calibration.get("robot_clearance_m", 0.0)
+        lines += [(f"Pedestrians stop {clearance:g} m from the robot's centre (`sim.humans.robot_clearance_m`), so a "
+                   "robot that stands still is never hit: every collision in evaluation is one the robot's own move "
+                   "makes." if clearance > 0 else
+                   "`sim.humans.robot_clearance_m` is 0: pedestrians may walk into a robot that stands still "
+                   "(their ORCA leaves half of each avoidance to it)."), ""]
     lines += [
         "## Episode lengths", "", f"![episode lengths](figures/{hist_png})", "",
         "## Sample egocentric frames", "", f"The episode below (`{ep['scene']}`), evenly spaced frames:", "",

@@ -47,6 +47,10 @@ class HumanConfig:
 
     robot_awareness in [0, 1]: how strongly humans avoid the robot (humans' ORCA sees the robot
     as a disc of awareness * (robot radius + 0.2 m); 0 = humans ignore the robot).
+    robot_clearance_m: a human's move is cut short so that its centre never comes closer than this
+    to the robot's (0 = off): ORCA leaves half of each avoidance to the other agent, which a robot
+    that stands still never takes, so without it pedestrians walk into a standing robot. With the
+    default (robot radius + human radius + 2 cm) every contact is one the robot's own move makes.
     oncoming_prob / crossing_prob: fraction of humans spawned ahead on the robot's route walking
     back toward its start / crossing its route; the rest wander between random anchors.
     max_count applies to the home family, transfer_max_count to the transfer family."""
@@ -57,6 +61,7 @@ class HumanConfig:
     max_count: int = _f(6, 0, 32)
     transfer_max_count: int = _f(8, 0, 32)
     robot_awareness: float = _f(0.7, 0.0, 1.0)
+    robot_clearance_m: float = _f(0.57, 0.0, 2.0)
     oncoming_prob: float = _f(0.5, 0.0, 1.0)
     crossing_prob: float = _f(0.4, 0.0, 1.0)
     orca_time_horizon_s: float = _f(1.0, 0.1, 10.0)

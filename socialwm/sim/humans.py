@@ -9,7 +9,9 @@ Kinds of spawn, so that the robot's route is contested:
 After its last waypoint (an anchor: every route ends at one) a human picks a random anchor and
 follows the anchor-to-anchor route (cached per scene); a human that has not moved 0.3 m for
 `stuck_steps` replans, and after three times that picks a new goal. Every ORCA move is checked:
-a move that crosses a wall or ends within radius - 0.02 m of one is undone.
+a move that crosses a wall or ends within radius - 0.02 m of one is undone, and a move toward the
+robot stops `robot_clearance_m` from its centre (ORCA would leave half of that avoidance to the
+robot).
 """
 from __future__ import annotations
 
@@ -181,6 +183,7 @@ class Crowd:
         self.wp_index = [0] * self.n
         self.stuck = [0] * self.n
         self.awareness = float(hcfg.robot_awareness)
+        self.clearance_m = float(hcfg.robot_clearance_m)
         self.robot_radius_m = robot_radius_m
         # Python-float mirrors of the per-human state for the step loop
         self._xy = self._prev_xy = self.pos.tolist()
@@ -201,6 +204,31 @@ class Crowd:
         # humans' ORCA sees the robot as a disc of awareness * (robot radius + 0.2 m)
         sim.set_agent_radius(self.robot_agent, max(self.awareness * (robot_radius_m + 0.2), 1e-3))
         self.sim = sim
+
+    def _stop_short(self, xy, new, rx, ry):
+        """Cut each human's move to the largest fraction that keeps its centre clearance_m from
+        the robot's (a human already closer may only move away), as the keep-out gate cuts the
+        robot's moves in collection. ORCA alone leaves half of an avoidance to the robot, which a
+        standing robot never takes, so a pedestrian could walk into it."""
+        c2 = self.clearance_m * self.clearance_m
+        sim = self.sim
+        for i, (x, y) in enumerate(xy):
+            nx, ny = new[i]
+            wx, wy = x - rx, y - ry
+            dx, dy = nx - x, ny - y
+            w2 = wx * wx + wy * wy
+            n2 = (nx - rx) ** 2 + (ny - ry) ** 2
+            if n2 >= c2 or (w2 < c2 and n2 >= w2):
+                continue
+            a = dx * dx + dy * dy
+            if w2 < c2 or a < 1e-18:
+                f = 0.0
+            else:                                   # first crossing of the clearance circle
+                b = wx * dx + wy * dy
+                f = max(0.0, (-b - math.sqrt(max(b * b - a * (w2 - c2), 0.0))) / a)
+            new[i] = [x + f * dx, y + f * dy]
+            sim.set_agent_position(i, (new[i][0], new[i][1]))
+            sim.set_agent_velocity(i, (f * dx / self.step_s, f * dy / self.step_s))
 
     @property
     def vel(self) -> np.ndarray:
@@ -318,6 +346,8 @@ class Crowd:
                 new[i] = list(xy[i])
                 sim.set_agent_position(i, tuple(xy[i]))
                 sim.set_agent_velocity(i, (0.0, 0.0))
+        if self.clearance_m > 0:
+            self._stop_short(xy, new, float(robot_xy[0]), float(robot_xy[1]))
         self._prev_xy = xy
         self._xy = xy = new
         self.pos = pos = np.array(new, np.float64)      # a fresh array every step
