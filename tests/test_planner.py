@@ -159,6 +159,35 @@ def test_tau_calibration_separates_blocked_from_free_chunks():
     assert np.mean(blocked > recall["tau"]) < 0.95                        # one step higher and the recall is lost
 
 
+@pytest.mark.parametrize("tau", [None, 0.5])
+def test_tau_calibration_reads_only_the_fields_of_its_cache_key(monkeypatch, tau):
+    # stage 05 caches tau under the CALIBRATION_FIELDS of the planner config: a field calibration
+    # read beyond them would let a changed setting reuse a stale tau
+    import dataclasses
+
+    from socialwm.eval.config import PlannerConfig
+    from socialwm.planner import calibrate
+
+    rng = np.random.default_rng(0)
+    scores = np.r_[rng.normal(0.3, 0.1, 300), rng.normal(0.7, 0.1, 100)]
+    labels = np.r_[np.zeros(300, bool), np.ones(100, bool)]
+    monkeypatch.setattr(calibrate, "chunk_safety_costs", lambda wm, val, n, device, metric: (scores, labels))
+
+    class Recorder:
+        def __init__(self, cfg):
+            self._cfg, self.read = cfg, set()
+
+        def __getattr__(self, name):
+            self.read.add(name)
+            return getattr(self._cfg, name)
+
+    cfg = Recorder(dataclasses.replace(PlannerConfig(), tau=tau, tau_rule="blocked_recall"))
+    result = calibrate.calibrate_tau(None, None, cfg)
+    assert cfg.read <= set(calibrate.CALIBRATION_FIELDS) and {"tau", "tau_rule"} <= cfg.read
+    assert result["tau"] == (tau if tau is not None else calibrate.pick_tau(scores, labels, "blocked_recall")["tau"])
+    assert set(calibrate.CALIBRATION_FIELDS) <= {f.name for f in dataclasses.fields(PlannerConfig)}
+
+
 @pytest.mark.parametrize("conditioning", ["adaln_zero", "concat"])
 @pytest.mark.parametrize("n_ctx", [1, 2, 3])
 def test_the_shared_history_rollout_equals_the_batched_one(conditioning, n_ctx):

@@ -34,15 +34,13 @@ def checkpoints(run) -> dict:
 
 def planner_tau(run, log) -> dict:
     """tau for the Social-WM planner: fixed in params, or calibrated on validation chunks (cached)."""
-    from socialwm.planner.calibrate import calibrate_tau
+    from socialwm.planner.calibrate import CALIBRATION_FIELDS, calibrate_tau
     from socialwm.wm.data import open_split
     from socialwm.wm.model import load_world_model
 
     planner = run.params["planner"]
     wm_path = checkpoints(run)["wm_path"]
-    key = {"wm": file_digest(wm_path), "planner": {k: v for k, v in to_dict(planner).items()
-                                                   if k in ("tau", "tau_rule", "tau_free_quantile", "tau_blocked_recall",
-                                                            "calibration_chunks", "safety_metric")}}
+    key = {"wm": file_digest(wm_path), "planner": {k: v for k, v in to_dict(planner).items() if k in CALIBRATION_FIELDS}}
     path = run.artifacts_root / "eval" / "planner_calibration.json"
     if path.exists():
         cached = io.read_json(path, "planner calibration")

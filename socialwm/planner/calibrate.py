@@ -77,6 +77,10 @@ def pick_tau(c_safe: np.ndarray, blocked: np.ndarray, rule: str = "youden", free
             "c_safe_free_median": float(np.median(c_safe[free])),
             "c_safe_blocked_median": float(np.median(c_safe[blocked])) if blocked.any() else None}
 
+# the planner fields calibrate_tau reads: the key of the cached calibration (eval/experiment.py)
+CALIBRATION_FIELDS = ("tau", "tau_rule", "tau_free_quantile", "tau_blocked_recall", "calibration_chunks",
+                      "safety_metric")
+
 
 def calibrate_tau(wm, val_shards, planner_cfg, device="cpu") -> dict:
     """tau from planner_cfg.tau when given, else calibrated on val_shards by planner_cfg.tau_rule."""
