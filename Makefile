@@ -24,7 +24,7 @@ ST        := $(A)/.stamps
 STAGE_ARGS = --profile $(PROFILE) --params $(PARAMS) --artifacts $(ARTIFACTS) --reports $(REPORTS)
 
 VENV_OK   := $(VENV)/.installed-$(shell cksum requirements.txt | cut -d' ' -f1)
-CORE      := socialwm/__init__.py socialwm/config.py socialwm/pipeline.py socialwm/io.py
+CORE      := socialwm/__init__.py socialwm/config.py socialwm/schema.py socialwm/pipeline.py socialwm/io.py
 SIM_SRC   := $(wildcard socialwm/sim/*.py) socialwm/baselines/route_follower.py
 REPORT_CORE := socialwm/report/figures.py socialwm/report/paper.py socialwm/report/paper_numbers.yaml
 

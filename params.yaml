@@ -3,7 +3,7 @@
 # 2-core CPU) and `paper` (the paper's scale and hyperparameters, for a GPU box).
 # Keys and ranges are validated on load: a typo stops the run with the key's name.
 
-sim:                       # the 2D crowd simulator (SPEC section 3)
+sim:                       # the 2D crowd simulator (docs/simulator.md)
   family: home             # home (stands for Social-HM3D) | transfer (stands for Social-MP3D)
   split: train             # stages pick the split they need; this is the env's default
   n_scenes: 200            # scene pool size per split for the env; collect sets its own below
@@ -63,7 +63,7 @@ collect:                   # stage 01 (paper section 4.2)
   action_noise: 0.15       # Gaussian noise, fraction of each bound (wait and turn chunks: yaw only)
   calibration_episodes: 100  # eval-mode episodes for the A* / stand-still collision rates
 
-encoder:                   # frozen pretrained visual encoder (SPEC section 5)
+encoder:                   # frozen pretrained visual encoder (docs/method.md)
   name: efficientnet_lite0 # efficientnet_lite0 (ships in a PyPI package) | dinov2_vits14 (local checkpoint)
   tokens: 16               # M, pooled patch tokens (a square number)
   image_size: 128
@@ -161,7 +161,7 @@ planner:                   # propose-imagine-evaluate-select (paper section 3.6)
   num_threads: 1           # torch threads per evaluation worker
   device: cpu
 
-eval:                      # stages 05 / 06: closed loop, no keep-out gate (SPEC section 4)
+eval:                      # stages 05 / 06: closed loop, no keep-out gate (docs/metrics.md)
   episodes: 100            # fixed home test episodes (the stage-01 calibration's episodes)
   transfer_episodes: 100   # zero-shot transfer family, final_position (0 = skip)
   image_episodes: 0        # image goals (final_image, image_subgoal) on the first N home episodes (0 = all)

@@ -10,7 +10,7 @@
 - ``latent`` (Table "latent representation"): pose-decodability probe and goal ranking on frame
   pairs for the end-to-end LeWM encoder (trained from pixels here) and the frozen encoder.
 
-Layout (SPEC section 6):
+Layout (docs/artifacts.md):
     artifacts/<p>/ablations/<name>.json        {row name as the paper writes it: metrics}
     artifacts/<p>/ablations/<name>.meta.json   goal, episodes, settings, notes
     artifacts/<p>/ablations/<name>/<row>/      episode logs of the closed-loop rows
@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 
 from socialwm import io
 from socialwm.config import to_dict
-from socialwm.encoders.config import check_bounds
+from socialwm.schema import check_bounds
 from socialwm.errors import ArtifactError
 from socialwm.eval.policy import GOALS
 from socialwm.planner.cem import CEMConfig

@@ -1,4 +1,4 @@
-"""`make bench`: speed benchmarks, written to reports/<profile>/bench.md (SPEC section 7).
+"""`make bench`: speed benchmarks, written to reports/<profile>/bench.md (docs/benchmarks.md).
 
 Every figure is a median over repeated runs on this machine, in one process with one thread
 per library, so that "per core" means what it says.

@@ -1,4 +1,4 @@
-"""Offline data collection under the keep-out gate (paper section 4.2, SPEC sections 3 and 6).
+"""Offline data collection under the keep-out gate (paper section 4.2, docs/simulator.md, docs/artifacts.md).
 
 A noisy behaviour policy drives the simulator in collection mode. It strings together action
 chunks of varied intent (proceed along the route, turn, wait, bypass sideways, head toward a
@@ -319,7 +319,7 @@ def collect(sim_cfg, cfg: CollectConfig, out_dir: str | Path, progress: bool = T
 
 
 def summarise(entries: list[dict[str, Any]]) -> dict[str, Any]:
-    """stats.json (SPEC section 6) from the shard entries."""
+    """stats.json (docs/artifacts.md) from the shard entries."""
     transitions = sum(e["transitions"] for e in entries)
     blocked = sum(e["blocked"] for e in entries)
     by_split: dict[str, dict] = {}

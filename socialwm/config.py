@@ -19,6 +19,7 @@ from typing import Any
 import yaml
 
 from socialwm.errors import PipelineError
+from socialwm.schema import bound_problem
 
 PROFILES = ("test", "default", "paper")
 
@@ -32,17 +33,6 @@ def _section_types() -> dict[str, type]:
     from socialwm.sections import section_types
 
     return section_types()
-
-
-def bound_problem(meta, value) -> str | None:
-    """What is wrong with `value` under a field's metadata bounds (min/max/choices), or None."""
-    if "choices" in meta and value not in meta["choices"]:
-        return f"must be one of {list(meta['choices'])}"
-    if "min" in meta and value is not None and value < meta["min"]:
-        return f"must be >= {meta['min']}"
-    if "max" in meta and value is not None and value > meta["max"]:
-        return f"must be <= {meta['max']}"
-    return None
 
 
 def _deep_merge(base: dict, override: dict, where: str) -> dict:

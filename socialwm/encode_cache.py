@@ -5,7 +5,7 @@ Reads   collect_dir/shards.json and collect_dir/shards/shard_XXXXX.npz
 Writes  out_dir/tokens/shard_XXXXX.npy  (F, M, C) float16   pooled patch tokens ('patch' variant)
         out_dir/global/shard_XXXXX.npy  (F, C)    float16   CLS / global-pool ('global' variant)
         out_dir/tokens/shard_XXXXX.json                     what a shard was built from (resume key)
-        out_dir/manifest.json                               SPEC section 6 contract
+        out_dir/manifest.json                               docs/artifacts.md contract
 Frame i of cache shard k is frame i of collect shard k. Every file is written under a temp name and
 moved into place with os.replace, so an interrupted run leaves only complete shards and resumes.
 """

@@ -1,4 +1,4 @@
-"""User-facing errors: a stage prints them as one line and exits with code 2 (SPEC section 8)."""
+"""User-facing errors: a stage prints them as one line and exits with code 2 (docs/artifacts.md, "Errors")."""
 
 
 class PipelineError(Exception):

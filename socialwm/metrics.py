@@ -1,4 +1,4 @@
-"""Navigation metrics (SPEC section 4): the one implementation every method is scored with.
+"""Navigation metrics (docs/metrics.md): the one implementation every method is scored with.
 
 Time convention used throughout. An episode log has frames 0..T: frame 0 is the start state and
 frame t (t >= 1) is the state reached by step t (the t-th action). The robot is "at step t" in
@@ -12,7 +12,7 @@ wins (success needs no collision at or before its step). With neither, it is a t
 frame min(T, max_steps) (this includes logs cut short before max_steps). Everything after the end
 frame is ignored. Human positions that are NaN (padding, or a human not present) are ignored.
 
-`episode_metrics` scores one episode, `metrics_from_npz` scores a logged episode (SPEC section 6),
+`episode_metrics` scores one episode, `metrics_from_npz` scores a logged episode (docs/artifacts.md),
 `aggregate` turns a list of episodes into the metrics.json rates with 95% bootstrap intervals.
 """
 
@@ -202,7 +202,7 @@ def _json_float(value: float) -> float | None:
 
 
 def aggregate(per_episode: Sequence[Mapping] | pd.DataFrame, n_boot: int = 1000, seed: int = 0) -> dict:
-    """metrics.json body (SPEC section 6) from `episode_metrics` dicts (or a DataFrame of them).
+    """metrics.json body (docs/artifacts.md) from `episode_metrics` dicts (or a DataFrame of them).
 
     Returns episodes (int); SR, SPL, PSC, H-Coll, timeout: means over episodes in [0, 1];
     ci95: the same keys -> [lo, hi], one percentile bootstrap over episodes (one seeded (n_boot, n)

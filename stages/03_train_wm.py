@@ -3,7 +3,7 @@
 Reads:  params.yaml sections `world_model`, `train_wm` (and `sim.robot` for the action bounds);
         artifacts/<profile>/collect/ (labels), artifacts/<profile>/encode_cache/ (frozen tokens).
 Writes: artifacts/<profile>/train_wm/{pretrain,<variant>}/{model.pt, checkpoint.pt, history.json},
-        artifacts/<profile>/train_wm/diagnostic.json (social_wm; SPEC section 6),
+        artifacts/<profile>/train_wm/diagnostic.json (social_wm; docs/artifacts.md),
         artifacts/<profile>/train_wm/<variant>/diagnostic.json, reports/<profile>/wm.md (+ figures).
 Multi-GPU: `torchrun --nproc_per_node N stages/03_train_wm.py --profile P` (rank 0 writes).
 """

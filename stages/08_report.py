@@ -1,4 +1,4 @@
-"""Stage 08: the report, reports/<profile>/README.md (SPEC section 6), and its figures and videos.
+"""Stage 08: the report, reports/<profile>/README.md (docs/artifacts.md), and its figures and videos.
 
 Reads:  params.yaml sections `sim`, `planner`, `eval`, `report`; artifacts/<profile>/collect/stats.json (+ the val shards),
         encode_cache/manifest.json (+ the val cache), train_wm/diagnostic.json, train_wm/social_wm/model.pt,

@@ -1,4 +1,4 @@
-"""The episode runner and the evaluation files (SPEC section 6), on the tiny test profile."""
+"""The episode runner and the evaluation files (docs/artifacts.md), on the tiny test profile."""
 import json
 
 import numpy as np

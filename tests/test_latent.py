@@ -1,4 +1,4 @@
-"""Latent-representation ablation (issue #6): the probes measure what the paper's table says, and
+"""Latent-representation ablation: the probes measure what the paper's table says, and
 the end-to-end LeWM encoder trains under SIGReg and resumes.
 
 - the pose probe recovers a linear map (R^2 ~ 1) and finds nothing in noise (R^2 ~ 0);

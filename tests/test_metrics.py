@@ -1,4 +1,4 @@
-"""The metrics score hand-built episodes exactly as SPEC section 4 defines them."""
+"""The metrics score hand-built episodes exactly as docs/metrics.md defines them."""
 
 import math
 
@@ -193,7 +193,7 @@ def test_aggregate_of_nothing_is_an_error():
 
 
 def test_metrics_from_npz_recomputes_the_logged_episode(tmp_path):
-    # The collision episode above, logged per SPEC section 6 plus geodesic_length_m.
+    # The collision episode above, logged per docs/artifacts.md plus geodesic_length_m.
     robot = straight_line(4)
     humans = np.tile([[[0.5, 0.5]]], (5, 1, 1))
     goal = np.array([1.0, 0.0])

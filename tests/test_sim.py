@@ -1,4 +1,4 @@
-"""The simulator's claims (SPEC section 3): walls are solid for robot and humans, the keep-out
+"""The simulator's claims (docs/simulator.md): walls are solid for robot and humans, the keep-out
 gate holds, realized actions equal commands in free space, episodes are reproducible."""
 import dataclasses
 import json

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from socialwm.encoders.config import check_bounds
+from socialwm.schema import check_bounds
 
 BETA_SCHEDULES = ("squaredcos", "linear")
 PREDICTIONS = ("epsilon", "sample")

@@ -7,21 +7,12 @@ config built directly in Python is validated the same way.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
+
+from socialwm.schema import check_bounds
 
 ENCODER_NAMES = ("efficientnet_lite0", "dinov2_vits14")
 DINOV2_PATCH_SIZE = 14
-
-
-def check_bounds(cfg) -> None:
-    """Raise ValueError naming the first field of a dataclass outside its metadata bounds."""
-    from socialwm.config import bound_problem
-
-    for f in fields(cfg):
-        value = getattr(cfg, f.name)
-        problem = bound_problem(f.metadata, value)
-        if problem:
-            raise ValueError(f"{type(cfg).__name__}.{f.name}={value!r}: {problem}")
 
 
 @dataclass(frozen=True)

@@ -7,7 +7,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Optional
 
-from socialwm.encoders.config import check_bounds
+from socialwm.schema import check_bounds
 
 METHODS = ("social_wm", "astar", "orca")
 TAU_RULES = ("youden", "free_quantile", "blocked_recall")
@@ -71,7 +71,7 @@ class PlannerConfig:
 
 @dataclass(frozen=True)
 class EvalConfig:
-    """Closed-loop evaluation (no keep-out gate; SPEC section 4).
+    """Closed-loop evaluation (no keep-out gate; docs/metrics.md).
 
     episodes: fixed test episodes of the home family's test split (the same for every method and
     goal setting; episode i uses seed 10000 * (seed + 1) + i and test scene i mod sim.n_scenes, as the

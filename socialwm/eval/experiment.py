@@ -1,6 +1,6 @@
 """What stages 05 and 06 share: the fixed episodes, tau, the method list and one goal setting's run.
 
-Layout (SPEC section 6):
+Layout (docs/artifacts.md):
     artifacts/<p>/eval/episodes_<family>.json          the fixed test episodes
     artifacts/<p>/eval/planner_calibration.json        tau and how it was chosen
     artifacts/<p>/eval/<goal>/<method>/{metrics.json, episodes.csv, episodes/<id>.npz}

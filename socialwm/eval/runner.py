@@ -1,4 +1,4 @@
-"""One episode runner for every method (SPEC sections 4 and 6).
+"""One episode runner for every method (docs/metrics.md, docs/artifacts.md).
 
 `evaluate` plays a fixed list of test episodes with one method and one goal setting, in parallel
 over processes (each builds its env and its policy once), and writes
@@ -7,7 +7,7 @@ over processes (each builds its env and its policy once), and writes
                                           realized (T,3), wall_contact (T,), latency_ms (T,), goal (2,),
                                           scene, geodesic_length_m, run_hash, + the method's own logs
     <out_dir>/episodes.csv                the per-episode metrics recomputed from those logs
-    <out_dir>/metrics.json                SPEC section 6: rates, ci95, latency_ms {median, p95}
+    <out_dir>/metrics.json                docs/artifacts.md: rates, ci95, latency_ms {median, p95}
 
 Logs are written atomically one episode at a time; a rerun with the same `run_hash` keeps the
 episodes already played (an interrupted evaluation resumes), a different hash replays them.

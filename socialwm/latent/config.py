@@ -1,5 +1,5 @@
 """Typed config of the latent-representation ablation (paper section "Effect of Latent
-Representation", table "latent representation ablation"; GitHub issue #6).
+Representation", table "latent representation ablation").
 
 One dataclass, three groups of fields: the end-to-end LeWM encoders trained from pixels
 (`lewm_*`, architecture and schedule), the pose-decodability probe (`probe_*`) and the latent
@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from socialwm.encoders.config import check_bounds
+from socialwm.schema import check_bounds
 
 LEWM_VARIANTS = ("cls", "patch")
 PAIR_FEATURES = ("concat", "diff", "concat_diff")

@@ -23,7 +23,7 @@ from typing import Callable
 
 import torch
 
-from socialwm.encoders.config import check_bounds
+from socialwm.schema import check_bounds
 from socialwm.wm.model import DEFAULT_ACTION_HIGH, DEFAULT_ACTION_LOW, ActionNormalizer
 
 

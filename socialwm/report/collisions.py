@@ -1,7 +1,7 @@
 """How the human collisions of a closed-loop run happen (ours; the paper has no such table).
 
 H-Coll counts episodes with contact; it does not say who walked into whom. For every collision
-episode this reads the npz log (SPEC section 6) and takes the pedestrian nearest the robot at the
+episode this reads the npz log (docs/artifacts.md) and takes the pedestrian nearest the robot at the
 last step (the contact that ended the episode), then measures, over the `window` steps before it:
 
 - `moving`: the robot's commanded translation at the contact step is at least `moving_m` per step

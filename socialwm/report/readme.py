@@ -321,7 +321,7 @@ def setting_section(profile: str, run: dict, stats: dict, manifest: dict, wm_cfg
         "Social-HM3D / Social-MP3D scans and humanoid avatars; `home` stands for Social-HM3D, `transfer` (another floorplan "
         "generator, textures and crowd density) for Social-MP3D.",
         f"**Encoder**: frozen {manifest['encoder']} at {manifest['image_size']} px, not DINOv2 ViT-S/14 at 224 px "
-        "(DINOv2 weights cannot be downloaded here; see SPEC section 5).",
+        "(DINOv2 weights cannot be downloaded here; see docs/method.md).",
         f"**Model scale**: world model D={wm_cfg['dim']}, {wm_cfg['layers']} layers, T={wm_cfg['history_len']}, "
         f"H={wm_cfg['horizon_len']} ({wm_params / 1e6:.1f}M parameters) vs the paper's D=384, 6 layers, T=H=8 "
         f"(~{paper_numbers()['efficiency']['params_m']['social_wm']}M).",

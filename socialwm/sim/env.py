@@ -1,4 +1,4 @@
-"""SocialNav-v0: the Gymnasium environment (SPEC section 3).
+"""SocialNav-v0: the Gymnasium environment (docs/simulator.md).
 
 Step order: humans move first (seeing the robot at x_t); then, in collect mode, the keep-out
 gate cuts the command's translation to the largest safe fraction; the robot moves in pymunk

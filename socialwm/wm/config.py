@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from socialwm.encoders.config import check_bounds
+from socialwm.schema import check_bounds
 
 VARIANTS = ("latent_wm", "social_wm")
 
