@@ -5,7 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from socialwm.sim.render import EgoRenderer, demo_scene, render_topdown
+from socialwm.sim.demo import demo_scene
+from socialwm.sim.render import EgoRenderer, render_topdown
 
 try:
     from socialwm.sim.config import CameraConfig
