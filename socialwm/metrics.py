@@ -14,6 +14,8 @@ frame is ignored. Human positions that are NaN (padding, or a human not present)
 
 `episode_metrics` scores one episode, `metrics_from_npz` scores a logged episode (docs/artifacts.md),
 `aggregate` turns a list of episodes into the metrics.json rates with 95% bootstrap intervals.
+`nearest_human_distance` is the robot-to-nearest-human distance every figure and subset uses.
+`auroc` (with `auroc_interval`, `roc_curve`) scores a residual or a cost against blocked / free labels.
 """
 
 from __future__ import annotations
@@ -44,6 +46,15 @@ def _first_true(mask: np.ndarray) -> int | None:
 def _check_positive(name: str, value: float) -> None:
     if not (np.isfinite(value) and value > 0):
         raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+
+
+def nearest_human_distance(robot: np.ndarray, humans: np.ndarray) -> np.ndarray:
+    """(T,) centre distance [m] from the robot to its nearest human in each frame, inf where nobody is.
+
+    robot: (T, 2+) x_m, y_m[, yaw_rad]; humans: (T, N, 2) centres in metres, N may be 0, NaN = absent.
+    Computed in the inputs' dtype."""
+    dist_m = np.linalg.norm(humans - robot[:, None, :2], axis=-1)           # (T, N), NaN = absent
+    return np.where(np.isnan(dist_m), np.inf, dist_m).min(axis=1, initial=np.inf)
 
 
 def episode_metrics(
@@ -108,9 +119,7 @@ def episode_metrics(
 
     xy = robot[:, :2]
     goal_dist_m = np.linalg.norm(xy - goal, axis=1)                          # (T+1,)
-    human_dist_m = np.linalg.norm(humans - xy[:, None, :], axis=2)          # (T+1, N), NaN = absent
-    human_dist_m = np.where(np.isnan(human_dist_m), np.inf, human_dist_m)
-    nearest_human_m = human_dist_m.min(axis=1, initial=np.inf)               # (T+1,), inf = nobody
+    nearest_human_m = nearest_human_distance(robot, humans)                  # (T+1,), inf = nobody
 
     horizon = min(n_frames - 1, int(max_steps))
     success_step = _first_true(goal_dist_m[: horizon + 1] <= success_radius_m)
@@ -236,3 +245,51 @@ def aggregate(per_episode: Sequence[Mapping] | pd.DataFrame, n_boot: int = 1000,
     out["path_length_m"] = nan_stat("path_length_m", np.mean)
     out["wall_contact_steps"] = nan_stat("wall_contact_steps", np.mean)
     return out
+
+
+# ------------------------------------------------------------------------------------------------
+# blocked / free scores: AUROC
+# ------------------------------------------------------------------------------------------------
+def auroc(scores: np.ndarray, labels: np.ndarray) -> float | None:
+    """Area under the ROC curve of scores (n,) for labels (n,) bool (True = positive, e.g. blocked):
+    the Mann-Whitney U with average ranks for ties (a tie counts one half), divided by n_pos * n_neg.
+    None when one class is empty."""
+    scores, labels = np.asarray(scores, np.float64), np.asarray(labels, bool)
+    n_pos, n_neg = int(labels.sum()), int((~labels).sum())
+    if n_pos == 0 or n_neg == 0:
+        return None
+    order = np.argsort(scores, kind="mergesort")
+    ranks = np.empty(len(scores))
+    _, first, counts = np.unique(scores[order], return_index=True, return_counts=True)
+    ranks[order] = np.repeat(first + (counts - 1) / 2.0 + 1.0, counts)      # average rank over ties
+    return float((ranks[labels].sum() - n_pos * (n_pos + 1) / 2.0) / (n_pos * n_neg))
+
+
+def auroc_interval(scores: np.ndarray, labels: np.ndarray, groups: np.ndarray, n_boot: int,
+                   seed: int = 0) -> tuple[float | None, list | None]:
+    """(AUROC, its 95% percentile bootstrap interval [lo, hi]) with whole groups (n,) resampled (e.g.
+    episodes: draw len(groups) groups with replacement, n_boot times, from default_rng(seed)).
+    The interval is None when n_boot is 0 or no resample holds both classes."""
+    point = auroc(scores, labels)
+    if point is None or n_boot <= 0:
+        return point, None
+    keys, inv = np.unique(groups, return_inverse=True)
+    members = [np.flatnonzero(inv == j) for j in range(len(keys))]
+    rng = np.random.default_rng(seed)
+    draws = []
+    for _ in range(n_boot):
+        idx = np.concatenate([members[j] for j in rng.integers(0, len(keys), len(keys))])
+        a = auroc(scores[idx], labels[idx])
+        if a is not None:
+            draws.append(a)
+    return point, [float(np.quantile(draws, 0.025)), float(np.quantile(draws, 0.975))] if draws else None
+
+
+def roc_curve(scores: np.ndarray, labels: np.ndarray, points: int = 200) -> tuple[np.ndarray, np.ndarray]:
+    """(fpr, tpr) at up to `points` thresholds, for plotting."""
+    scores, labels = np.asarray(scores, np.float64), np.asarray(labels, bool)
+    order = np.argsort(-scores, kind="mergesort")
+    tp = np.cumsum(labels[order]) / max(labels.sum(), 1)
+    fp = np.cumsum(~labels[order]) / max((~labels).sum(), 1)
+    idx = np.unique(np.linspace(0, len(scores) - 1, min(points, len(scores))).astype(int))
+    return np.concatenate([[0.0], fp[idx]]), np.concatenate([[0.0], tp[idx]])

@@ -6,7 +6,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from socialwm.metrics import aggregate, bootstrap_ci, episode_metrics, metrics_from_npz
+from socialwm.metrics import (aggregate, auroc, auroc_interval, bootstrap_ci, episode_metrics, metrics_from_npz,
+                              nearest_human_distance)
 
 
 def poses(xy) -> np.ndarray:
@@ -209,3 +210,43 @@ def test_metrics_from_npz_recomputes_the_logged_episode(tmp_path):
     corrupt.write_bytes(b"not an npz")
     with pytest.raises(ValueError, match="corrupt.npz"):
         metrics_from_npz(corrupt)
+
+
+def test_nearest_human_distance_ignores_absent_humans_and_is_inf_with_nobody():
+    robot = poses([(0.0, 0.0), (1.0, 0.0)])
+    humans = np.array([[[3.0, 4.0], [np.nan, np.nan]], [[1.0, 2.0], [1.5, np.nan]]])
+    assert nearest_human_distance(robot, humans).tolist() == [5.0, 2.0]
+    assert nearest_human_distance(robot, no_humans(2)).tolist() == [math.inf, math.inf]
+
+
+def tied_scores(n: int = 300, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Scores rounded to 0.1 (many ties within and across the classes) and labels, ~30% positive."""
+    rng = np.random.default_rng(seed)
+    return np.round(rng.normal(size=n), 1), rng.random(n) < 0.3
+
+
+def test_auroc_with_ties_is_the_pairwise_probability_exactly():
+    s, y = tied_scores()
+    pos, neg = s[y][:, None], s[~y][None, :]
+    wins, ties = int((pos > neg).sum()), int((pos == neg).sum())
+    assert ties > 0
+    assert auroc(s, y) == (wins + 0.5 * ties) / (y.sum() * (~y).sum())
+    assert auroc(s, np.zeros(len(s), bool)) is None and auroc(s, np.ones(len(s), bool)) is None
+
+
+def test_auroc_with_ties_equals_sklearns():
+    sklearn_metrics = pytest.importorskip("sklearn.metrics")
+    for seed in range(5):
+        s, y = tied_scores(seed=seed)
+        assert auroc(s, y) == pytest.approx(float(sklearn_metrics.roc_auc_score(y, s)), abs=1e-12)
+
+
+def test_auroc_interval_resamples_whole_groups_reproducibly():
+    s, y = tied_scores()
+    groups = np.arange(len(s)) // 10
+    point, ci = auroc_interval(s, y, groups, n_boot=200, seed=3)
+    assert point == auroc(s, y) and ci[0] <= point <= ci[1]
+    assert auroc_interval(s, y, groups, n_boot=200, seed=3) == (point, ci)
+    assert auroc_interval(s, y, groups, n_boot=0) == (point, None)
+    # one group only: every resample is the whole set, so the interval is the point
+    assert auroc_interval(s, y, np.zeros(len(s)), n_boot=20)[1] == pytest.approx([point, point])

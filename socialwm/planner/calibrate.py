@@ -50,12 +50,14 @@ def chunk_safety_costs(wm, val_shards, max_chunks: int = 0, batch_size: int = 25
 def pick_tau(c_safe: np.ndarray, blocked: np.ndarray, rule: str = "youden", free_quantile: float = 0.9,
              blocked_recall: float = 0.9) -> dict:
     """tau and its operating point from chunk costs and labels (module docstring)."""
-    from sklearn.metrics import roc_auc_score, roc_curve
+    from sklearn.metrics import roc_curve
+
+    from socialwm.metrics import auroc as auroc_of
 
     free = ~blocked
     if free.sum() == 0:
         raise ValueError("no free validation chunk to calibrate tau on")
-    auroc = float(roc_auc_score(blocked, c_safe)) if 0 < blocked.sum() < len(blocked) else None
+    auroc = auroc_of(c_safe, blocked)
     if rule == "free_quantile" or auroc is None:
         tau = float(np.quantile(c_safe[free], free_quantile))
     elif rule == "youden":

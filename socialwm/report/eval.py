@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from socialwm import io
+from socialwm.metrics import nearest_human_distance
 from socialwm.report.figures import md_table, plt, save_figure
 from socialwm.report.paper import paper_numbers
 
@@ -67,8 +68,7 @@ def pick_episodes(eval_dirs: dict[str, Path], n: int) -> list[str]:
         d = np.inf
         for out in eval_dirs.values():
             log = load_log(out / "episodes" / f"{eid}.npz")
-            if log["humans"].shape[1]:
-                d = min(d, float(np.nanmin(np.linalg.norm(log["humans"] - log["robot"][:, None, :2], axis=-1))))
+            d = min(d, float(nearest_human_distance(log["robot"], log["humans"]).min()))
         close.append((d > 1.0, eid))
     return [eid for _, eid in sorted(close)[:n]]
 
@@ -98,8 +98,7 @@ def topdown_figure(eval_dirs: dict[str, Path], episode_ids: list[str], family: s
             ax.plot(*log["goal"], "*", color="gold", mec="k", ms=11)
             outcome = "timeout"
             if humans.shape[1]:
-                dist = np.linalg.norm(humans - robot[:, None, :2], axis=-1)
-                hit = np.flatnonzero(np.nanmin(np.where(np.isnan(dist), np.inf, dist), axis=1) < collision_m)
+                hit = np.flatnonzero(nearest_human_distance(robot, humans) < collision_m)
                 if hit.size:
                     outcome = "collision"
                     ax.plot(*robot[hit[0], :2], "x", color="red", ms=10, mew=2.5)

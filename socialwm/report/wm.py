@@ -6,9 +6,9 @@ from pathlib import Path
 import numpy as np
 
 from socialwm import io
+from socialwm.metrics import roc_curve
 from socialwm.report.figures import md_table, plt, save_figure
 from socialwm.report.paper import paper_numbers
-from socialwm.wm.diagnostic import roc_curve
 
 # paper Table "residual" (Social-HM3D, DINOv2-small, 22,512 transitions of 584 held-out episodes)
 _RES = paper_numbers()["residual"]
