@@ -38,7 +38,7 @@ with pipeline.stage("train_wm") as run:
     for variant in cfg.variants:
         model = load_world_model(run.out_dir / variant / "model.pt", map_location=device)
         diagnostics[variant], arrays[variant] = run_diagnostic(model, val_shards, cfg.diag_conflict_radius_m,
-                                                               cfg.diag_max_episodes, device)
+                                                               cfg.diag_max_episodes, device, n_boot=cfg.diag_bootstrap)
         io.write_json(run.out_dir / variant / "diagnostic.json", diagnostics[variant])
         run.log.info("%s: AUROC all %s, imagined %s, 1-step MSE ratio %s", variant, diagnostics[variant]["auroc"]["all"],
                      diagnostics[variant]["imagined"]["auroc_all_steps"], diagnostics[variant]["prediction_mse"]["ratio_one_step"])

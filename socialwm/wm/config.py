@@ -60,7 +60,8 @@ class TrainWMConfig:
     extra ID NLL on the predictor's own transitions, teacher-forced and along the open-loop chunk,
     labelled with the realized actions: the transitions the planner scores (0 = the paper's objective).
     sigreg_projections: fresh random directions per step; sigreg_knots on [0, sigreg_t_max].
-    val_windows: held-out windows scored every epoch (0 = all). diag_*: the residual diagnostic.
+    val_windows: held-out windows scored every epoch (0 = all). diag_*: the residual diagnostic
+    (diag_bootstrap: resamples over episodes of its AUROC interval, 0 = no interval).
     max_train_minutes: safety cap per phase (pretrain, each variant); when reached, the phase stops
     after the running epoch, its model is saved and its history.json says `truncated`. device 'auto' = CUDA when present (bf16 autocast there).
     """
@@ -87,6 +88,7 @@ class TrainWMConfig:
     val_windows: int = field(default=2000, metadata={"min": 0})
     diag_max_episodes: int = field(default=0, metadata={"min": 0})  # 0 = every held-out episode
     diag_conflict_radius_m: float = field(default=1.5, metadata={"min": 0.1, "max": 20.0})
+    diag_bootstrap: int = field(default=500, metadata={"min": 0, "max": 100000})
     seed: int = field(default=0, metadata={"min": 0})
     num_threads: int = field(default=0, metadata={"min": 0, "max": 256})  # 0 = torch's default
     device: str = field(default="auto", metadata={"choices": ["auto", "cpu", "cuda"]})
