@@ -25,9 +25,8 @@ NEEDED = ("collect/stats.json", "encode_cache/manifest.json", "train_wm/diagnost
           "train_cvae/summary.json", "eval/final_position/social_wm/metrics.json", "eval/final_image/social_wm/metrics.json",
           "eval/image_subgoal/social_wm/metrics.json", "eval/position_subgoal/social_wm/metrics.json",
           "eval_transfer/final_position/social_wm/metrics.json")
-FAST = ReportConfig(videos=1, video_max_frames=12, video_size_px=160, figure_dpi=50, qualitative_examples=1,
-                    ci_bootstrap=20)
-BARE = ReportConfig(videos=0, qualitative_examples=0, ci_bootstrap=0, figure_dpi=40)
+FAST = ReportConfig(videos=1, video_max_frames=12, video_size_px=160, figure_dpi=50, qualitative_examples=1)
+BARE = ReportConfig(videos=0, qualitative_examples=0, figure_dpi=40)
 
 
 @pytest.fixture(scope="module")
@@ -213,6 +212,18 @@ def test_a_missing_required_artifact_is_one_clear_error(tree, tmp_path):
     message = str(err.value)
     assert "diagnostic.json" in message and "make train_wm" in message and "\n" not in message
     assert not (out / "README.md").exists()
+
+
+def test_the_residual_interval_and_cut_size_table_are_stage_03s(tree, readme):
+    art, _ = tree
+    text, _ = readme
+    d = json.loads((art / "train_wm" / "diagnostic.json").read_text())
+    interval, by_cut = d["auroc_interval"], d["auroc_by_deficit"]
+    assert interval["auroc"] == d["auroc"]["all"] and interval["n_boot"] == PARAMS["train_wm"].diag_bootstrap
+    lo, hi = interval["ci95"]
+    assert row(tables(text)['Residual diagnostic (paper Table "residual")'], "All")["AUROC"] == \
+        f"{d['auroc']['all']:.3f} [{lo:.3f}, {hi:.3f}]"
+    assert sum(r["n_blocked"] for r in by_cut) == round(d["blocked_fraction"]["all"] * d["n_transitions"])
 
 
 def test_the_collision_anatomy_counts_the_metrics_collisions(tree, readme):

@@ -1,7 +1,7 @@
 """The report's qualitative figures and videos, all drawn from artifacts.
 
 - `HeldOut`: the validation split encoded once by the world model's projector (latents of every
-  held-out frame), for the nominal-vs-realizable figure and the residual diagnostic's interval.
+  held-out frame), for the nominal-vs-realizable figure.
 - `realizable_figure`: paper Fig. "qualitative": a held-out window where the keep-out gate cut the
   robot near a pedestrian; nominal chunk vs the ID-predicted realizable motion (top-down), the
   recorded future frames vs the nearest-neighbour frames of the imagined latents.
@@ -19,6 +19,7 @@ import torch
 
 from socialwm import io
 from socialwm.kinematics import integrate_chunk
+from socialwm.metrics import nearest_human_distance
 from socialwm.report.eval import COLOURS, LABELS, load_log
 from socialwm.report.figures import plt, save_figure
 
@@ -35,14 +36,6 @@ def _draw_walls(ax, walls: np.ndarray, lw: float = 1.2) -> None:
     from matplotlib.collections import LineCollection
 
     ax.add_collection(LineCollection(walls, colors="0.3", linewidths=lw))
-
-
-def nearest_human_distance(robot: np.ndarray, humans: np.ndarray) -> np.ndarray:
-    """(T+1,) centre distance from the robot to the nearest human (inf without humans)."""
-    if humans.shape[1] == 0:
-        return np.full(len(robot), np.inf)
-    d = np.linalg.norm(humans - robot[:, None, :2], axis=-1)
-    return np.nan_to_num(d, nan=np.inf).min(axis=1)
 
 
 def outcome(log: dict) -> str:
@@ -74,31 +67,6 @@ class HeldOut:
     def episode_of(self, k: int, frame: int) -> int:
         return int(np.searchsorted(self.shards[k].ep_frame_start, frame, side="right") - 1)
 
-    def observed_residuals(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(residual, blocked, episode key) of every observed held-out transition (z_t, z_t+1), the
-        residual as stage 03's diagnostic defines it (`WorldModel.residual`, normalised units)."""
-        res, lab, ep, _ = self._observed()
-        return res, lab, ep
-
-    def translation_deficits(self) -> np.ndarray:
-        """(n,) per observed transition, in `observed_residuals`' order: ||nominal - realized||_xy [m],
-        how much of the commanded translation the gate (or a wall) took away."""
-        return self._observed()[3]
-
-    def _observed(self):
-        if getattr(self, "_obs", None) is None:
-            res, lab, ep, deficit = [], [], [], []
-            with torch.inference_mode():
-                for k, (s, z) in enumerate(zip(self.shards, self.z)):
-                    t = np.flatnonzero(s.has_next)
-                    r = self.wm.residual(torch.from_numpy(s.nominal[t]), z[t], z[t + 1]).float().numpy()
-                    res.append(r)
-                    lab.append(s.blocked[t])
-                    ep.append(k * 1_000_000 + np.searchsorted(s.ep_frame_start, t, side="right") - 1)
-                    deficit.append(np.linalg.norm(s.nominal[t, :2] - s.realized[t, :2], axis=-1))
-            self._obs = tuple(np.concatenate(x) for x in (res, lab, ep, deficit))
-        return self._obs
-
     def frame(self, k: int, i: int) -> np.ndarray:
         from socialwm.collect import decode_jpeg_rgb
 
@@ -114,45 +82,6 @@ class HeldOut:
     def scene(self, k: int, frame: int) -> str:
         self.frame(k, frame)
         return str(self._jpeg[k][2][self.episode_of(k, frame)])
-
-
-DEFICIT_BINS_M = (0.0, 0.02, 0.05, 0.10, np.inf)
-
-
-def auroc_by_deficit(resid: np.ndarray, blocked: np.ndarray, deficit: np.ndarray,
-                     bins: tuple[float, ...] = DEFICIT_BINS_M) -> list[dict]:
-    """AUROC of the residual for the blocked transitions whose translation deficit lies in each bin
-    against every free transition: how detectable a cut is as a function of its size (hi_m None: open bin)."""
-    from socialwm.wm.diagnostic import auroc
-
-    free = ~blocked
-    rows = []
-    for lo, hi in zip(bins[:-1], bins[1:]):
-        sel = blocked & (deficit >= lo) & (deficit < hi)
-        keep = sel | free
-        rows.append({"lo_m": float(lo), "hi_m": float(hi) if np.isfinite(hi) else None, "n_blocked": int(sel.sum()),
-                     "auroc": auroc(resid[keep], sel[keep]) if sel.any() else None})
-    return rows
-
-
-def auroc_interval(resid: np.ndarray, blocked: np.ndarray, episode: np.ndarray, n_boot: int,
-                   seed: int = 0) -> tuple[float | None, list | None]:
-    """AUROC of the residual for blocked vs free, with a 95% percentile bootstrap over episodes."""
-    from socialwm.wm.diagnostic import auroc
-
-    point = auroc(resid, blocked)
-    if point is None or n_boot <= 0:
-        return point, None
-    keys, inv = np.unique(episode, return_inverse=True)
-    members = [np.flatnonzero(inv == j) for j in range(len(keys))]
-    rng = np.random.default_rng(seed)
-    draws = []
-    for _ in range(n_boot):
-        idx = np.concatenate([members[j] for j in rng.integers(0, len(keys), len(keys))])
-        a = auroc(resid[idx], blocked[idx])
-        if a is not None:
-            draws.append(a)
-    return point, [float(np.quantile(draws, 0.025)), float(np.quantile(draws, 0.975))] if draws else None
 
 
 # ------------------------------------------------------------------------------------------------
@@ -174,8 +103,7 @@ def pick_blocked_windows(held: HeldOut, n: int, gate_m: float, near_m: float = 1
         starts = w.index[:, 1]
         now = starts + t - 1
         n_blocked = np.stack([s.blocked[now + j] for j in range(h)], 1).sum(1)
-        d = np.nan_to_num(np.linalg.norm(s.humans[now] - s.robot[now, None, :2], axis=-1), nan=np.inf).min(1) \
-            if s.humans.shape[1] else np.full(len(now), np.inf)
+        d = nearest_human_distance(s.robot[now], s.humans[now])
         reach = sum(np.linalg.norm(s.nominal[now + j, :2], axis=-1) for j in range(h))
         ok = (n_blocked > 0) & (d >= gate_m) & (d < near_m)
         cands += [(-int(b), -float(r), k, int(st)) for b, r, st in zip(n_blocked[ok], reach[ok], starts[ok])]

@@ -8,6 +8,7 @@ run; the optional ones (ablations, benchmarks) render as "not run".
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -230,9 +231,10 @@ def _f(x, digits=3) -> str:
     return "-" if x is None else f"{x:.{digits}f}"
 
 
-def residual_table(diagnostic: dict, interval: dict | None) -> list[str]:
+def residual_table(diagnostic: dict) -> list[str]:
     res = paper_numbers()["residual"]
     d = diagnostic
+    interval, by_deficit = d.get("auroc_interval"), d.get("auroc_by_deficit")
     rows = []
     for name in ("all", "easy", "hard"):
         sub = {"blocked": d["resid_blocked_mean"], "free": d["resid_free_mean"]} if name == "all" \
@@ -250,13 +252,11 @@ def residual_table(diagnostic: dict, interval: dict | None) -> list[str]:
                            ["blocked frac.", "blocked resid.", "free resid.", "AUROC"], rows), "",
              f"ID-model MAE on free transitions: ours {_f(d['id_mae_free'])} ‖ paper: {res['id_mae_free']:.2f}. "
              f"Subsets: {d.get('subsets', 'see wm.md')}.", ""]
-    if interval:
+    if interval and interval["n_boot"]:
         lines += [f"AUROC interval: 95% percentile bootstrap over held-out episodes ({interval['n_boot']} resamples) of "
-                  f"the residuals recomputed by this stage from the `social_wm` checkpoint and the val cache "
-                  f"(recomputed AUROC {_f(interval['auroc'])}"
-                  + ("" if interval["matches"] else "; **differs from diagnostic.json**, which the table shows") + ").", ""]
-    if interval and interval.get("by_deficit"):
-        n_blocked = max(sum(r["n_blocked"] for r in interval["by_deficit"]), 1)
+                  "the same residuals (stage 03, `train_wm/diagnostic.json`).", ""]
+    if by_deficit:
+        n_blocked = max(sum(r["n_blocked"] for r in by_deficit), 1)
 
         def span(r):
             return f"≥ {100 * r['lo_m']:.0f} cm" if r["hi_m"] is None else \
@@ -268,7 +268,7 @@ def residual_table(diagnostic: dict, interval: dict | None) -> list[str]:
                   md_table(["translation deficit", "blocked transitions", "share of blocked", "AUROC vs free"],
                            [[span(r), r["n_blocked"],
                              f"{r['n_blocked'] / n_blocked:.2f}",
-                             _f(r["auroc"])] for r in interval["by_deficit"]]), ""]
+                             _f(r["auroc"])] for r in by_deficit]), ""]
     return lines
 
 
@@ -351,25 +351,25 @@ def setting_section(profile: str, run: dict, stats: dict, manifest: dict, wm_cfg
 
 
 # ------------------------------------------------------------------------------------------------
-# the whole README
+# figures, videos and latency
 # ------------------------------------------------------------------------------------------------
-def build_report(artifacts_root, report_dir, sim_cfg, eval_cfg, cfg: ReportConfig, profile: str, log=None,
-                 planner_cfg=None) -> dict:
-    """Write report_dir/README.md (+ figures/report_*.png, videos/*.gif); returns a summary with the
-    files written (paths relative to report_dir) and the wall seconds."""
-    import torch
+@dataclass
+class Inputs:
+    """The artifacts the README is built from (required ones checked before anything is written)."""
 
-    from socialwm.report import qualitative as q
-    from socialwm.wm.model import load_world_model
+    stats: dict
+    manifest: dict
+    diagnostic: dict
+    wm_path: Path
+    cvae: dict
+    run: dict
+    ablations: dict
+    tau: dict | None
+    bench_planner: dict | None
 
-    t0 = time.perf_counter()
-    root, report_dir = Path(artifacts_root), Path(report_dir)
-    fig_dir, vid_dir = report_dir / "figures", report_dir / "videos"
-    say = log.info if log else (lambda *a: None)
-    methods = tuple(eval_cfg.methods)
-    transfer = eval_cfg.transfer_episodes > 0
 
-    # required inputs first, so that a missing one fails before anything is written
+def read_inputs(root: Path, report_dir: Path, methods: tuple[str, ...]) -> Inputs:
+    """Every input of the README; a missing required one raises ArtifactError."""
     stats = read_required(root / "collect" / "stats.json", "collect stats", "collect",
                           ("episodes", "transitions", "blocked_fraction", "scenes"))
     manifest = read_required(root / "encode_cache" / "manifest.json", "encode-cache manifest", "encode_cache",
@@ -386,146 +386,221 @@ def build_report(artifacts_root, report_dir, sim_cfg, eval_cfg, cfg: ReportConfi
         read_metrics(root / "eval" / "final_position" / m / "metrics.json", "eval_position")
     if "social_wm" not in methods:
         raise ArtifactError("eval.methods lacks social_wm: the report needs its closed-loop runs (stage 05)")
-    ablations = load_ablations(root)
-    tau = read_optional(root / "eval" / "planner_calibration.json")
-    bench_planner = read_optional(report_dir / "bench_planner.json")
-    written: list[str] = []
+    return Inputs(stats, manifest, diagnostic, wm_path, cvae, run, load_ablations(root),
+                  read_optional(root / "eval" / "planner_calibration.json"), read_optional(report_dir / "bench_planner.json"))
 
-    torch.set_num_threads(1)
-    wm = load_world_model(wm_path)
-    wm_params = sum(p.numel() for p in wm.parameters())
-    main_lines, main_metrics = main_results_tables(root, methods, transfer)
+
+def episode_counts(root: Path, main_metrics: dict, transfer: bool) -> dict[str, int]:
+    """{family: number of test episodes} of the closed-loop runs."""
     episodes = {"home": main_metrics["home"]["social_wm"]["episodes"]}
     image = read_optional(root / "eval" / "image_subgoal" / "social_wm" / "metrics.json")
     if image is not None and image["episodes"] != episodes["home"]:
         episodes["home, image goals"] = image["episodes"]      # eval.image_episodes
     if transfer:
         episodes["transfer"] = main_metrics["transfer"]["social_wm"]["episodes"]
+    return episodes
 
-    # held-out latents: the qualitative figure and the residual-AUROC interval
-    say("encoding the val split with the social_wm projector")
-    held = q.HeldOut(wm, root / "collect", root / "encode_cache")
-    interval = None
-    if cfg.ci_bootstrap:
-        resid, blocked, ep = held.observed_residuals()
-        point, ci = q.auroc_interval(resid, blocked, ep, cfg.ci_bootstrap)
-        interval = dict(auroc=point, ci95=ci, n_boot=cfg.ci_bootstrap,
-                        matches=point is not None and diagnostic["auroc"].get("all") is not None
-                        and abs(point - diagnostic["auroc"]["all"]) < 5e-3,
-                        by_deficit=q.auroc_by_deficit(resid, blocked, held.translation_deficits()))
-    qual_lines = []
-    windows = q.pick_blocked_windows(held, cfg.qualitative_examples, sim_cfg.gate.distance_m) if cfg.qualitative_examples else []
-    if windows:
-        name, examples = q.realizable_figure(held, windows, sim_cfg, fig_dir / "report_realizable.png", cfg.figure_dpi,
-                                             cfg.neighbour_pool_frames)
-        written.append(f"figures/{name}")
-        qual_lines += [
-            "### Nominal vs realizable futures (paper Fig. \"qualitative\")", "",
-            f"Held-out (val split) windows where the collection's keep-out gate cut the robot's chunk near a pedestrian "
-            f"(rule: the pedestrian is outside the keep-out at the start and within 1.5 m; most gate-cut steps in the "
-            f"H={wm.cfg.horizon_len} chunk first, then the longest nominal translation; one window per episode). "
-            "Left: the recorded nominal chunk (solid purple) and the realizable motion the ID head infers from the "
-            "world model's *imagined* transitions (dashed orange), both integrated with `integrate_chunk` from the robot's "
-            "pose (black circle); black dotted: what the robot actually did; yellow disc: the pedestrian's collision "
-            f"radius ({sim_cfg.episode.collision_dist_m} m), dashed ring: the gate distance ({sim_cfg.gate.distance_m} m). "
-            "Right, top: the recorded future frames; bottom: the val frame (from another episode) whose latent is "
-            "nearest to each imagined latent (L2 after the projector). The paper proposes the chunk with the CVAE; "
-            "we use the recorded chunk so that its true outcome is known.", "",
-            f"![nominal vs realizable](figures/{name})", "",
-            md_table(["window", "gate-cut steps", "mean residual (normalised)", "nominal end-point shift [m]",
-                      "realizable end-point shift [m]", "actual end-point shift [m]"],
-                     [[f"val episode {ex['episode']} ({ex['scene']}), step {ex['step']}", int(ex["blocked"].sum()),
-                       f"{ex['resid'].mean():.2f}",
-                       f"{np.linalg.norm(ex['nominal_xy'][-1, :2] - ex['nominal_xy'][0, :2]):.2f}",
-                       f"{np.linalg.norm(ex['realizable_xy'][-1, :2] - ex['realizable_xy'][0, :2]):.2f}",
-                       f"{np.linalg.norm(ex['actual'][-1, :2] - ex['actual'][0, :2]):.2f}"] for ex in examples]), ""]
-    elif cfg.qualitative_examples:
-        qual_lines += ["No held-out window with a gate-cut step near a pedestrian: the nominal-vs-realizable figure "
-                       "is skipped.", ""]
 
-    # closed loop: collision anatomy, comparison, failure, videos
-    eval_dirs = {m: root / "eval" / "final_position" / m for m in methods}
-    anatomy_lines, name = anatomy_section(eval_dirs, sim_cfg, fig_dir / "report_collisions.png", cfg.figure_dpi,
-                                          "final-position (home test)")
+def realizable_section(held, windows: list[tuple[int, int]], sim_cfg, cfg: ReportConfig, fig_dir: Path,
+                       written: list[str]) -> list[str]:
+    """The nominal-vs-realizable figure of the held-out windows and its table."""
+    from socialwm.report import qualitative as q
+
+    if not windows:
+        return ["No held-out window with a gate-cut step near a pedestrian: the nominal-vs-realizable figure "
+                "is skipped.", ""] if cfg.qualitative_examples else []
+    name, examples = q.realizable_figure(held, windows, sim_cfg, fig_dir / "report_realizable.png", cfg.figure_dpi,
+                                         cfg.neighbour_pool_frames)
     written.append(f"figures/{name}")
+    return [
+        "### Nominal vs realizable futures (paper Fig. \"qualitative\")", "",
+        f"Held-out (val split) windows where the collection's keep-out gate cut the robot's chunk near a pedestrian "
+        f"(rule: the pedestrian is outside the keep-out at the start and within 1.5 m; most gate-cut steps in the "
+        f"H={held.wm.cfg.horizon_len} chunk first, then the longest nominal translation; one window per episode). "
+        "Left: the recorded nominal chunk (solid purple) and the realizable motion the ID head infers from the "
+        "world model's *imagined* transitions (dashed orange), both integrated with `integrate_chunk` from the robot's "
+        "pose (black circle); black dotted: what the robot actually did; yellow disc: the pedestrian's collision "
+        f"radius ({sim_cfg.episode.collision_dist_m} m), dashed ring: the gate distance ({sim_cfg.gate.distance_m} m). "
+        "Right, top: the recorded future frames; bottom: the val frame (from another episode) whose latent is "
+        "nearest to each imagined latent (L2 after the projector). The paper proposes the chunk with the CVAE; "
+        "we use the recorded chunk so that its true outcome is known.", "",
+        f"![nominal vs realizable](figures/{name})", "",
+        md_table(["window", "gate-cut steps", "mean residual (normalised)", "nominal end-point shift [m]",
+                  "realizable end-point shift [m]", "actual end-point shift [m]"],
+                 [[f"val episode {ex['episode']} ({ex['scene']}), step {ex['step']}", int(ex["blocked"].sum()),
+                   f"{ex['resid'].mean():.2f}",
+                   f"{np.linalg.norm(ex['nominal_xy'][-1, :2] - ex['nominal_xy'][0, :2]):.2f}",
+                   f"{np.linalg.norm(ex['realizable_xy'][-1, :2] - ex['realizable_xy'][0, :2]):.2f}",
+                   f"{np.linalg.norm(ex['actual'][-1, :2] - ex['actual'][0, :2]):.2f}"] for ex in examples]), ""]
+
+
+def comparison_section(eval_dirs: dict[str, Path], sim_cfg, cfg: ReportConfig, fig_dir: Path,
+                       written: list[str]) -> tuple[list[str], str]:
+    """(lines, episode id): every method on the test episode picked by `pick_comparison_episode`."""
+    from socialwm.report import qualitative as q
+
     eid, rule = q.pick_comparison_episode(eval_dirs)
     name = q.comparison_figure(eval_dirs, eid, sim_cfg, fig_dir / "report_closed_loop.png", cfg.figure_dpi)
     written.append(f"figures/{name}")
-    qual_lines += ["### Closed loop near a pedestrian (paper Fig. \"qualitative comparison\")", "",
-                   f"Test episode `{eid}` (final position goal), every method on the same episode. Rule: {rule}. "
-                   "Right: each robot's distance to the nearest pedestrian over the episode.", "",
-                   f"![closed-loop comparison](figures/{name})", ""]
-    fail_id = q.pick_failure_episode(eval_dirs["social_wm"])
-    fail_facts = None
-    if fail_id:
-        name, fail_facts = q.failure_figure(eval_dirs["social_wm"], fail_id, sim_cfg, fig_dir / "report_failure.png",
-                                            cfg.figure_dpi)
-        written.append(f"figures/{name}")
-        f = fail_facts
-        qual_lines += ["### A failure case: Social-WM timeout", "",
-                       f"The Social-WM timeout with the most steps without an admissible candidate (rule). Episode "
-                       f"`{fail_id}`: {f['steps']} steps, waited {f['waits']}, wall contact at {f['wall_contact_steps']} "
-                       f"steps, {f['path_length_m']:.1f} m travelled for a {f['geodesic_m']:.1f} m geodesic, ended "
-                       f"{f['final_goal_distance_m']:.2f} m from the goal; closest pedestrian "
-                       f"{_f(f['min_human_distance_m'], 2)} m ({f['n_humans']} pedestrians)"
-                       + (f"; in wall contact at {100 * f['wall_contact_steps'] / f['steps']:.0f}% of its steps, so this "
-                          "blockage is the walls', not the pedestrians'." if f['wall_contact_steps'] > 5 * max(f['waits'], 1)
-                          else "."), "",
-                       f"![failure case](figures/{name})", ""]
-    else:
-        qual_lines += ["### A failure case", "", "Social-WM had no timeout on the final-position test episodes.", ""]
+    return ["### Closed loop near a pedestrian (paper Fig. \"qualitative comparison\")", "",
+            f"Test episode `{eid}` (final position goal), every method on the same episode. Rule: {rule}. "
+            "Right: each robot's distance to the nearest pedestrian over the episode.", "",
+            f"![closed-loop comparison](figures/{name})", ""], eid
+
+
+def failure_section(eval_dir: Path, sim_cfg, cfg: ReportConfig, fig_dir: Path,
+                    written: list[str]) -> tuple[list[str], str | None]:
+    """(lines, episode id or None): the Social-WM timeout with the most waits, when there is one."""
+    from socialwm.report import qualitative as q
+
+    fail_id = q.pick_failure_episode(eval_dir)
+    if not fail_id:
+        return ["### A failure case", "", "Social-WM had no timeout on the final-position test episodes.", ""], None
+    name, f = q.failure_figure(eval_dir, fail_id, sim_cfg, fig_dir / "report_failure.png", cfg.figure_dpi)
+    written.append(f"figures/{name}")
+    return ["### A failure case: Social-WM timeout", "",
+            f"The Social-WM timeout with the most steps without an admissible candidate (rule). Episode "
+            f"`{fail_id}`: {f['steps']} steps, waited {f['waits']}, wall contact at {f['wall_contact_steps']} "
+            f"steps, {f['path_length_m']:.1f} m travelled for a {f['geodesic_m']:.1f} m geodesic, ended "
+            f"{f['final_goal_distance_m']:.2f} m from the goal; closest pedestrian "
+            f"{_f(f['min_human_distance_m'], 2)} m ({f['n_humans']} pedestrians)"
+            + (f"; in wall contact at {100 * f['wall_contact_steps'] / f['steps']:.0f}% of its steps, so this "
+               "blockage is the walls', not the pedestrians'." if f['wall_contact_steps'] > 5 * max(f['waits'], 1)
+               else "."), "",
+            f"![failure case](figures/{name})", ""], fail_id
+
+
+def episode_videos(eval_dirs: dict[str, Path], methods: tuple[str, ...], eid: str, fail_id: str | None, sim_cfg,
+                   cfg: ReportConfig, vid_dir: Path, written: list[str]) -> list[dict]:
+    """Up to cfg.videos GIFs: the comparison episode by Social-WM and by A*, the failure case, then the
+    other methods on the comparison episode. Returns their facts."""
+    from socialwm.report import qualitative as q
 
     videos = []
-    if cfg.videos:
-        # the comparison episode by Social-WM and by A*, the failure case, then the other methods
-        plan = [("social_wm", eid)] + [("astar", eid)] * ("astar" in methods) + [("social_wm", fail_id)] * bool(fail_id)
-        plan += [(m, eid) for m in methods if (m, eid) not in plan]
-        for method, e in plan[:cfg.videos]:
-            log_ = q.load_log(eval_dirs[method] / "episodes" / f"{e}.npz")
-            facts = q.episode_gif(log_, sim_cfg, vid_dir / f"{method}_{e}.gif", f"{LABELS.get(method, method)}: {e} "
-                                  f"({q.outcome(log_)})", cfg.video_fps, cfg.video_max_frames, cfg.video_size_px,
-                                  q.COLOURS.get(method, "tab:purple"))
-            videos.append({**facts, "method": method, "episode": e, "outcome": q.outcome(log_)})
-            written.append(f"videos/{facts['file']}")
+    if not cfg.videos:
+        return videos
+    plan = [("social_wm", eid)] + [("astar", eid)] * ("astar" in methods) + [("social_wm", fail_id)] * bool(fail_id)
+    plan += [(m, eid) for m in methods if (m, eid) not in plan]
+    for method, e in plan[:cfg.videos]:
+        log_ = q.load_log(eval_dirs[method] / "episodes" / f"{e}.npz")
+        facts = q.episode_gif(log_, sim_cfg, vid_dir / f"{method}_{e}.gif", f"{LABELS.get(method, method)}: {e} "
+                              f"({q.outcome(log_)})", cfg.video_fps, cfg.video_max_frames, cfg.video_size_px,
+                              q.COLOURS.get(method, "tab:purple"))
+        videos.append({**facts, "method": method, "episode": e, "outcome": q.outcome(log_)})
+        written.append(f"videos/{facts['file']}")
+    return videos
 
-    # latency
+
+def latency_groups(inputs: Inputs, home_metrics: dict[str, dict]) -> list[tuple[str, list, bool]]:
+    """The latency figure's bar groups: closed loop, the planners ablation, make bench-planner, the paper."""
     def bar(label: str, m: dict) -> tuple[str, float, float | None]:
         lat = m.get("latency_ms") or {}
         return label, lat.get("median") or 0.0, lat.get("p95")
 
-    groups = [(f"ours, closed loop, {run.get('machine', '?').split(' (')[0]}",
+    groups = [(f"ours, closed loop, {inputs.run.get('machine', '?').split(' (')[0]}",
                [bar("Social-WM (CVAE proposer)" if m == "social_wm" else LABELS.get(m, m), mm)
-                for m, mm in main_metrics["home"].items()], False)]
-    if ablations["planners"]:
-        groups.append(("ours, planners ablation", [bar(n, r) for n, r in ablations["planners"]["rows"].items()], False))
-    if bench_planner:
-        groups.append(("ours, make bench-planner (idle)", [(f"{r.get('planner', 'CVAE')}, {r['threads']} thread(s)", r["median_ms"],
-                                                             r.get("p95_ms")) for r in bench_planner["planner"]["rows"]],
-                       False))
+                for m, mm in home_metrics.items()], False)]
+    planners = inputs.ablations["planners"]
+    if planners:
+        groups.append(("ours, planners ablation", [bar(n, r) for n, r in planners["rows"].items()], False))
+    if inputs.bench_planner:
+        groups.append(("ours, make bench-planner (idle)", [(f"{r.get('planner', 'CVAE')}, {r['threads']} thread(s)",
+                                                             r["median_ms"], r.get("p95_ms"))
+                                                            for r in inputs.bench_planner["planner"]["rows"]], False))
     eff = paper_numbers()["efficiency"]
     groups.append((f"paper, {eff['device']}", [(n, float(v), None) for n, v in eff["latency_ms"].items()], True))
-    lat_name = q.latency_figure(groups, fig_dir / "report_latency.png", cfg.figure_dpi)
+    return groups
+
+
+def residual_interval(diagnostic: dict) -> dict | None:
+    """Stage 03's residual AUROC interval and its AUROC by cut size, for the report's summary.json."""
+    interval = diagnostic.get("auroc_interval")
+    if interval is None:
+        return None
+    return {"auroc": interval["auroc"], "ci95": interval["ci95"], "n_boot": interval["n_boot"],
+            "by_deficit": diagnostic.get("auroc_by_deficit")}
+
+
+# ------------------------------------------------------------------------------------------------
+# the whole README
+# ------------------------------------------------------------------------------------------------
+def build_report(artifacts_root, report_dir, sim_cfg, eval_cfg, cfg: ReportConfig, profile: str, log=None,
+                 planner_cfg=None) -> dict:
+    """Write report_dir/README.md (+ figures/report_*.png, videos/*.gif); returns a summary with the
+    files written (paths relative to report_dir) and the wall seconds."""
+    import torch
+
+    from socialwm.report import qualitative as q
+    from socialwm.wm.model import load_world_model
+
+    t0 = time.perf_counter()
+    root, report_dir = Path(artifacts_root), Path(report_dir)
+    fig_dir = report_dir / "figures"
+    methods = tuple(eval_cfg.methods)
+    transfer = eval_cfg.transfer_episodes > 0
+    inputs = read_inputs(root, report_dir, methods)    # first, so that a missing one fails before anything is written
+    written: list[str] = []
+
+    torch.set_num_threads(1)
+    wm = load_world_model(inputs.wm_path)
+    main_lines, main_metrics = main_results_tables(root, methods, transfer)
+    held, windows = None, []
+    if cfg.qualitative_examples:                       # held-out latents for the nominal-vs-realizable figure
+        if log:
+            log.info("encoding the val split with the social_wm projector")
+        held = q.HeldOut(wm, root / "collect", root / "encode_cache")
+        windows = q.pick_blocked_windows(held, cfg.qualitative_examples, sim_cfg.gate.distance_m)
+    qual_lines = realizable_section(held, windows, sim_cfg, cfg, fig_dir, written)
+
+    eval_dirs = {m: root / "eval" / "final_position" / m for m in methods}
+    anatomy_lines, name = anatomy_section(eval_dirs, sim_cfg, fig_dir / "report_collisions.png", cfg.figure_dpi,
+                                          "final-position (home test)")
+    written.append(f"figures/{name}")
+    lines, eid = comparison_section(eval_dirs, sim_cfg, cfg, fig_dir, written)
+    qual_lines += lines
+    lines, fail_id = failure_section(eval_dirs["social_wm"], sim_cfg, cfg, fig_dir, written)
+    qual_lines += lines
+    videos = episode_videos(eval_dirs, methods, eid, fail_id, sim_cfg, cfg, report_dir / "videos", written)
+    lat_name = q.latency_figure(latency_groups(inputs, main_metrics["home"]), fig_dir / "report_latency.png",
+                                cfg.figure_dpi)
     written.append(f"figures/{lat_name}")
 
-    # assemble
+    lines = readme_lines(profile, root, report_dir, inputs, wm, sim_cfg, planner_cfg, cfg,
+                         episode_counts(root, main_metrics, transfer), main_lines, anatomy_lines, qual_lines,
+                         lat_name, videos)
+    io.write_text(report_dir / "README.md", "\n".join(lines))
+    written.insert(0, "README.md")
+    seconds = time.perf_counter() - t0
+    return {"files": written, "seconds": round(seconds, 2), "comparison_episode": eid, "failure_episode": fail_id,
+            "ablations": {k: v is not None for k, v in inputs.ablations.items()}, "videos": videos,
+            "residual_auroc_interval": residual_interval(inputs.diagnostic),
+            "qualitative_windows": [list(map(int, w)) for w in windows]}
+
+
+def readme_lines(profile: str, root: Path, report_dir: Path, inputs: Inputs, wm, sim_cfg, planner_cfg,
+                 cfg: ReportConfig, episodes: dict, main_lines: list[str], anatomy_lines: list[str],
+                 qual_lines: list[str], lat_name: str, videos: list[dict]) -> list[str]:
+    """The README's lines, section by section, in the paper's order."""
+    fig_dir, abl, eff = report_dir / "figures", inputs.ablations, paper_numbers()["efficiency"]
     lines = [f"# Social-WM, reproduced: report (profile `{profile}`)", "",
              "Generated by stage 08 (`stages/08_report.py`) from this profile's artifacts; every number below is read "
              "from them at run time. The paper's published numbers (from `socialwm/report/paper_numbers.yaml`) are "
              f"always in a separate column group, right of the `{SEP}` column and headed `paper:`. They were measured "
              "in Habitat 3.0 on a different scale, so compare trends, not values.", ""]
-    lines += setting_section(profile, run, stats, manifest, wm.describe()["config"], wm_params, cvae, sim_cfg, episodes, tau,
+    lines += setting_section(profile, inputs.run, inputs.stats, inputs.manifest, wm.describe()["config"],
+                             sum(p.numel() for p in wm.parameters()), inputs.cvae, sim_cfg, episodes, inputs.tau,
                              planner_cfg)
     index = [f"- [{title}]({fname})" for fname, title in PER_STAGE_REPORTS if (report_dir / fname).is_file()]
     missing = [title for fname, title in PER_STAGE_REPORTS if not (report_dir / fname).is_file()]
     lines += ["## Per-stage reports", ""] + index + ([f"- not written: {', '.join(missing)}"] if missing else []) + [""]
     lines += ["## Main results (paper Table \"main results\")", ""] + main_lines
     lines += ["### How the collisions happened", ""] + anatomy_lines
-    lines += ["## Goal settings (paper Table \"goal settings\")", ""] + goal_table(root, ablations["goals"])
-    lines += ["## Planners (paper Table \"planners\")", ""] + planners_table(root, ablations["planners"])
+    lines += ["## Goal settings (paper Table \"goal settings\")", ""] + goal_table(root, abl["goals"])
+    lines += ["## Planners (paper Table \"planners\")", ""] + planners_table(root, abl["planners"])
     lines += ["## Realizable-action learning (paper Table \"realizable-action learning\")", ""] + \
-        realizable_table(root, ablations["realizable_id"], diagnostic)
-    lines += ["## Residual diagnostic (paper Table \"residual\")", ""] + residual_table(diagnostic, interval)
-    lines += ["## Latent representation (paper Table \"latent representation\")", ""] + latent_table(root, ablations["latent"])
+        realizable_table(root, abl["realizable_id"], inputs.diagnostic)
+    lines += ["## Residual diagnostic (paper Table \"residual\")", ""] + residual_table(inputs.diagnostic)
+    lines += ["## Latent representation (paper Table \"latent representation\")", ""] + latent_table(root, abl["latent"])
     lines += ["## Latency", "",
               "Per planning step, observation encoding included. Closed loop: measured inside the evaluation workers "
               f"(one thread each, all cores busy). Hatched: the paper's ({eff['device']} GPU), not comparable hardware.", "",
@@ -540,9 +615,4 @@ def build_report(artifacts_root, report_dir, sim_cfg, eval_cfg, cfg: ReportConfi
     figs = [f"- [{title}](figures/{fname})" for fname, title in EXISTING_FIGURES if (fig_dir / fname).is_file()]
     if figs:
         lines += ["## More figures (written by the earlier stages)", ""] + figs + [""]
-    io.write_text(report_dir / "README.md", "\n".join(lines))
-    written.insert(0, "README.md")
-    seconds = time.perf_counter() - t0
-    return {"files": written, "seconds": round(seconds, 2), "comparison_episode": eid, "failure_episode": fail_id,
-            "ablations": {k: v is not None for k, v in ablations.items()}, "videos": videos,
-            "residual_auroc_interval": interval, "qualitative_windows": [list(map(int, w)) for w in windows]}
+    return lines
