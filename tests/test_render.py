@@ -5,24 +5,9 @@ import math
 import numpy as np
 import pytest
 
+from socialwm.sim.config import CameraConfig
 from socialwm.sim.demo import demo_scene
 from socialwm.sim.render import EgoRenderer, render_topdown
-
-try:
-    from socialwm.sim.config import CameraConfig
-except ImportError:  # colleague's config not there yet: same fields
-    from dataclasses import dataclass
-
-    @dataclass(frozen=True)
-    class CameraConfig:
-        width: int = 128
-        height: int = 128
-        hfov_deg: float = 90.0
-        camera_height_m: float = 1.0
-        wall_height_m: float = 2.5
-        human_height_m: float = 1.75
-        max_depth_m: float = 20.0
-
 
 RED = (230, 20, 20)
 GREEN = (20, 230, 20)

@@ -52,22 +52,12 @@ def bench_render(width, height, n_frames=500):
     changes every frame; styles alternate. Returns {'width', 'height', 'n_frames', 'n_walls',
     'n_humans', 'frames_per_s' (wall clock, perf_counter), 'cpu_frames_per_s' (process CPU
     time: robust to other jobs on a shared machine), 'ms_per_frame'}."""
-    from contextlib import nullcontext
-    from types import SimpleNamespace
+    from threadpoolctl import threadpool_limits
 
-    try:
-        from socialwm.sim.config import CameraConfig as _Cam
-        cam = _Cam(width=int(width), height=int(height))
-    except ImportError:  # stand-in with the same fields
-        cam = SimpleNamespace(width=int(width), height=int(height), hfov_deg=90.0,
-                              camera_height_m=1.0, wall_height_m=2.5, human_height_m=1.75,
-                              max_depth_m=20.0)
-    try:
-        from threadpoolctl import threadpool_limits
-        limit = threadpool_limits(1)
-    except ImportError:  # pragma: no cover
-        limit = nullcontext()
-    ren = EgoRenderer(cam)
+    from socialwm.sim.config import CameraConfig
+
+    limit = threadpool_limits(1)
+    ren = EgoRenderer(CameraConfig(width=int(width), height=int(height)))
     cv2 = ren._cv2
     cv2_threads = cv2.getNumThreads() if cv2 is not None else None
     if cv2 is not None:
