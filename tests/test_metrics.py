@@ -6,8 +6,15 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from socialwm.metrics import (aggregate, auroc, auroc_interval, bootstrap_ci, episode_metrics, metrics_from_npz,
-                              nearest_human_distance)
+from socialwm.metrics import (
+    aggregate,
+    auroc,
+    auroc_interval,
+    bootstrap_ci,
+    episode_metrics,
+    metrics_from_npz,
+    nearest_human_distance,
+)
 
 
 def poses(xy) -> np.ndarray:

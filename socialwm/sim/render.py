@@ -26,8 +26,19 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from socialwm.sim.textures import (FLAT_MIPS, FLAT_N, N_LEVELS, OFFWHITE_RGB, TEXELS_PER_M, WALL_MIP_SIGMAS, WALL_U,
-                                   WALL_V, flat_pyramids, level_weights, wall_mip_tables)
+from socialwm.sim.textures import (
+    FLAT_MIPS,
+    FLAT_N,
+    N_LEVELS,
+    OFFWHITE_RGB,
+    TEXELS_PER_M,
+    WALL_MIP_SIGMAS,
+    WALL_U,
+    WALL_V,
+    flat_pyramids,
+    level_weights,
+    wall_mip_tables,
+)
 
 if TYPE_CHECKING:  # type hints only, no import at run time
     from socialwm.sim.config import CameraConfig

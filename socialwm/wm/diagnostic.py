@@ -24,7 +24,6 @@ from socialwm.metrics import auroc, auroc_interval, nearest_human_distance
 from socialwm.wm.data import Shard
 from socialwm.wm.model import WorldModel
 
-
 DEFICIT_BINS_M = (0.0, 0.02, 0.05, 0.10, np.inf)
 
 
