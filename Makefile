@@ -149,6 +149,10 @@ report: $(REPORT)
 test: $(VENV_OK)
 	$(PY) -m pytest -q tests
 
+.PHONY: lint
+lint: $(VENV_OK)
+	$(PY) -m ruff check .
+
 bench: $(VENV_OK)
 	$(PY) -m socialwm.bench $(STAGE_ARGS)
 
