@@ -102,4 +102,24 @@ def test_nan_costs_lose_and_a_wrong_cost_shape_or_config_fails_clearly():
         CEMConfig(samples=1, elites=1)
     with pytest.raises(ValueError, match="min_std"):
         CEMConfig(init_std=0.1, min_std=0.5)
-    assert CEMProposer.needs_score
+
+
+def test_every_proposer_shares_the_planners_interface():
+    import inspect
+
+    from socialwm.planner.social_wm import PROPOSERS, Proposer
+
+    assert set(PROPOSERS) == {"cvae", "cem", "diffusion"}
+    from socialwm.cvae.model import CVAEProposer
+    from socialwm.diffusion.model import DiffusionProposer
+
+    for cls in (CEMProposer, CVAEProposer, DiffusionProposer):
+        for method in ("reset", "propose"):
+            params = inspect.signature(getattr(cls, method)).parameters
+            wanted = inspect.signature(getattr(Proposer, method)).parameters
+            assert list(params)[:len(wanted)] == list(wanted), (cls, method)
+    cem = CEMProposer(CFG, H, LOW, HIGH)
+    cem.reset()
+    score, seen = quadratic(torch.zeros(H, 3))
+    cem.propose(*CTX, 4, score)
+    assert len(seen) == CFG.iterations                       # CEM optimises the score it is handed

@@ -52,7 +52,11 @@ class FixedProposer:
     def __init__(self, chunks):
         self.chunks = torch.as_tensor(chunks, dtype=torch.float32)
 
-    def propose(self, z_hist, a_hist, k):
+    def reset(self):
+        pass
+
+    def propose(self, z_hist, a_hist, k, score_fn):
+        self.scores = score_fn(self.chunks[:k])       # the task cost the policy hands every proposer
         return self.chunks[:k]
 
 
@@ -77,6 +81,13 @@ def test_planner_takes_the_admissible_candidate_over_a_faster_one_the_residual_r
     assert plan["cost"][0] < plan["cost"][1]                      # the fast one makes more nominal progress
     assert plan["c_safe"][0] > 0.2 > plan["c_safe"][1]             # but the imagined future says it is blocked
     np.testing.assert_allclose(p.act(OBS, {}), slow[0], atol=1e-6)
+
+
+def test_the_proposer_is_handed_the_task_cost_of_its_candidates():
+    fast, slow = chunk(0.25), chunk(0.05)
+    p = policy([fast, slow], tau=None)
+    plan = p.plan(OBS)
+    torch.testing.assert_close(p.proposer.scores, plan["cost"])
 
 
 def test_without_safety_evaluation_the_planner_takes_the_fastest():

@@ -163,3 +163,21 @@ def load_cvae(path, map_location="cpu") -> CVAE:
                                                  p["horizon_len"], p["action_low"], p["action_high"]),
                             "CVAE", kind="cvae", missing_hint=hint, corrupt_hint=hint, map_location=map_location)
     return model.eval()
+
+
+class CVAEProposer:
+    """K chunks from the CVAE prior, conditioned on the current latent and the last T-1 actions
+    (the planner's Proposer interface, socialwm.planner.social_wm)."""
+
+    def __init__(self, cvae: CVAE, history_len: int, temperature: float = 1.0, include_mean: bool = False):
+        self.cvae, self.n_actions = cvae, max(history_len - 1, 0)
+        self.temperature, self.include_mean = temperature, include_mean
+
+    def reset(self) -> None:
+        """A new episode: the CVAE keeps no state."""
+
+    def propose(self, z_hist: torch.Tensor, a_hist: torch.Tensor, k: int, score_fn=None) -> torch.Tensor:
+        """z_hist (Tc, M, D), a_hist (Tc-1, 3) physical units -> (k, H, 3) physical units (score_fn unused)."""
+        a = a_hist[max(0, a_hist.shape[0] - self.n_actions):] if self.n_actions else a_hist[:0]  # CVAE pads short ones
+        return self.cvae.sample(z_hist[-1:], a[None], k, include_mean=self.include_mean,
+                                temperature=self.temperature)[0]

@@ -276,12 +276,15 @@ def load_diffusion(path, map_location="cpu") -> DiffusionPolicy:
 
 class DiffusionProposer:
     """K chunks from the Diffusion Policy, conditioned on the current latent and the last T-1 actions
-    (the interface of socialwm.planner.social_wm.CVAEProposer). steps: DDIM steps (None = the model's)."""
+    (the planner's Proposer interface, socialwm.planner.social_wm). steps: DDIM steps (None = the model's)."""
 
     def __init__(self, model: DiffusionPolicy, history_len: int, steps: int | None = None):
         self.model, self.n_actions, self.steps = model.eval(), max(history_len - 1, 0), steps
 
-    def propose(self, z_hist: torch.Tensor, a_hist: torch.Tensor, k: int) -> torch.Tensor:
-        """z_hist (Tc, M, D), a_hist (Tc-1, 3) physical units -> (k, H, 3) physical units."""
+    def reset(self) -> None:
+        """A new episode: the policy keeps no state."""
+
+    def propose(self, z_hist: torch.Tensor, a_hist: torch.Tensor, k: int, score_fn=None) -> torch.Tensor:
+        """z_hist (Tc, M, D), a_hist (Tc-1, 3) physical units -> (k, H, 3) physical units (score_fn unused)."""
         a = a_hist[max(0, a_hist.shape[0] - self.n_actions):] if self.n_actions else a_hist[:0]
         return self.model.sample(z_hist[-1:], a[None], k, steps=self.steps)[0]

@@ -7,12 +7,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Optional
 
+from socialwm.eval.goals import POSITION_GOALS
 from socialwm.schema import check_bounds
 
 METHODS = ("social_wm", "astar", "orca")
 TAU_RULES = ("youden", "free_quantile", "blocked_recall")
 POSITION_DISTANCES = ("euclidean", "geodesic")
-POSITION_GOALS = ("final_position", "position_subgoal")
 
 
 @dataclass(frozen=True)

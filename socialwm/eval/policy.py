@@ -13,7 +13,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-GOALS = ("final_position", "position_subgoal", "final_image", "image_subgoal")
+from socialwm.eval.goals import GOALS  # noqa: F401  (the goal settings, socialwm.eval.goals)
 
 
 @dataclass
@@ -21,7 +21,7 @@ class EpisodeContext:
     """What a method knows at the start of an episode.
 
     spec: the env's episode spec (scene, start, goal, humans; `SocialNavEnv.episode_spec()`);
-    goal_setting: one of GOALS; goal_xy: (2,) final goal [m]; route: (P, 2) reference route
+    goal_setting: one of socialwm.eval.goals.GOALS; goal_xy: (2,) final goal [m]; route: (P, 2) reference route
     waypoints from start to goal [m] (the geodesic shortest path); memory: the topological memory
     along the route (socialwm.eval.topomap.TopologicalMemory), None when the goal setting needs none;
     goal_images: {"final": (H, W, 3) uint8, "nodes": (N, H, W, 3) uint8} for image goals, else {};

@@ -30,11 +30,9 @@ import pandas as pd
 
 from socialwm import io
 from socialwm.errors import ArtifactError
-from socialwm.eval.policy import GOALS, EpisodeContext
+from socialwm.eval.goals import GOALS, IMAGE_GOALS, SUBGOAL_GOALS
+from socialwm.eval.policy import EpisodeContext
 from socialwm.metrics import aggregate, metrics_from_npz
-
-IMAGE_GOALS = ("final_image", "image_subgoal")
-SUBGOAL_GOALS = ("position_subgoal", "image_subgoal")
 
 
 @dataclass(frozen=True)

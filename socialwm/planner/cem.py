@@ -59,12 +59,11 @@ ScoreFn = Callable[[torch.Tensor], torch.Tensor]
 
 
 class CEMProposer:
-    """MPC by the cross-entropy method; `propose` needs the caller's score_fn (hence `needs_score`).
+    """MPC by the cross-entropy method (the planner's Proposer interface, socialwm.planner.social_wm);
+    `propose` optimises the caller's score_fn.
 
     horizon_len: H (the world model's); action_low / action_high: the per-axis command bounds
     (fwd, lat [m], yaw [rad]), the world model's."""
-
-    needs_score = True
 
     def __init__(self, cfg: CEMConfig, horizon_len: int, action_low=DEFAULT_ACTION_LOW,
                  action_high=DEFAULT_ACTION_HIGH):

@@ -17,33 +17,48 @@ The robot never sees human positions: only its camera, its pose and the goal.
 from __future__ import annotations
 
 import dataclasses
+from typing import Callable, Protocol
 
 import cv2
 import numpy as np
 import torch
 
+from socialwm.cvae.model import CVAEProposer, load_cvae
+from socialwm.diffusion.model import DiffusionProposer, load_diffusion
+from socialwm.eval.goals import BY_NAME as GOAL_SETTINGS
 from socialwm.eval.policy import EpisodeContext
+from socialwm.planner.cem import CEMConfig, CEMProposer
 from socialwm.planner.imagine import imagine_candidates
 from socialwm.planner.select import choose, image_cost, position_cost, safety_cost
 
 
-class CVAEProposer:
-    """K chunks from the CVAE prior, conditioned on the current latent and the last T-1 actions."""
+class Proposer(Protocol):
+    """What proposes the K candidate chunks of a planning step (CVAE, Diffusion Policy, CEM)."""
 
-    def __init__(self, cvae, history_len: int, temperature: float = 1.0, include_mean: bool = False):
-        self.cvae, self.n_actions = cvae, max(history_len - 1, 0)
-        self.temperature, self.include_mean = temperature, include_mean
+    def reset(self) -> None:
+        """A new episode."""
 
-    def propose(self, z_hist: torch.Tensor, a_hist: torch.Tensor, k: int) -> torch.Tensor:
-        """z_hist (Tc, M, D), a_hist (Tc-1, 3) physical units -> (k, H, 3) physical units."""
-        a = a_hist[max(0, a_hist.shape[0] - self.n_actions):] if self.n_actions else a_hist[:0]  # CVAE pads short ones
-        return self.cvae.sample(z_hist[-1:], a[None], k, include_mean=self.include_mean,
-                                temperature=self.temperature)[0]
+    def propose(self, z_hist: torch.Tensor, a_hist: torch.Tensor, k: int,
+                score_fn: Callable[[torch.Tensor], torch.Tensor]) -> torch.Tensor:
+        """z_hist (Tc, M, D) latents, a_hist (Tc-1, 3) past actions [physical units] -> (k, H, 3) chunks
+        [physical units]; score_fn: chunks (N, H, 3) -> (N,) task cost of their imagined futures, for
+        a proposer that optimises it (CEM); the samplers ignore it."""
+
+
+# name -> (world model, planner config, device, checkpoints / configs by keyword) -> Proposer
+PROPOSERS: dict[str, Callable[..., Proposer]] = {
+    "cvae": lambda wm, planner, device, src: CVAEProposer(
+        load_cvae(src["cvae_path"], map_location=device), wm.cfg.history_len, planner.proposal_temperature,
+        planner.proposal_include_mean),
+    "cem": lambda wm, planner, device, src: CEMProposer.for_world_model(src["cem_cfg"] or CEMConfig(), wm),
+    "diffusion": lambda wm, planner, device, src: DiffusionProposer(
+        load_diffusion(src["diffusion_path"], map_location=device), wm.cfg.history_len),
+}
 
 
 class SocialWMPolicy:
     """Policy protocol (socialwm.eval.policy). wm: WorldModel; encoder: FrozenEncoder; proposer:
-    object with propose(z_hist, a_hist, k); tau: admissibility threshold (None = no safety check)."""
+    a Proposer; tau: admissibility threshold (None = no safety check)."""
 
     needs_rgb = True
 
@@ -78,8 +93,7 @@ class SocialWMPolicy:
     # ---- Policy ------------------------------------------------------------------------------
     def reset(self, ctx: EpisodeContext) -> None:
         self.ctx = ctx
-        if hasattr(self.proposer, "reset"):
-            self.proposer.reset()
+        self.proposer.reset()
         self.z_hist, self.a_hist = None, []
         self.z_goal_final = self.z_nodes = None
         if "final" in ctx.goal_images:
@@ -95,15 +109,13 @@ class SocialWMPolicy:
                 for k, v in self._log.items()}
 
     def _task_cost(self, pose, chunks, z_future):
-        goal, ctx = self.ctx.goal_setting, self.ctx
-        node = -1
-        if goal in ("position_subgoal", "image_subgoal"):
-            node, node_xy = ctx.memory.subgoal(pose[:2])
-        if goal == "final_position":
-            return position_cost(pose, chunks, ctx.goal_xy, self._field(-1, ctx.goal_xy)), node
-        if goal == "position_subgoal":
-            return position_cost(pose, chunks, node_xy, self._field(node, node_xy)), node
-        z_goal = self.z_goal_final if goal == "final_image" else self.z_nodes[node]
+        goal, ctx = GOAL_SETTINGS[self.ctx.goal_setting], self.ctx
+        node, target_xy = -1, ctx.goal_xy
+        if goal.subgoals:
+            node, target_xy = ctx.memory.subgoal(pose[:2])
+        if goal.target == "position":
+            return position_cost(pose, chunks, target_xy, self._field(node, target_xy)), node
+        z_goal = self.z_nodes[node] if goal.subgoals else self.z_goal_final
         return image_cost(z_future, z_goal), node
 
     def _field(self, key: int, target_xy):
@@ -132,11 +144,7 @@ class SocialWMPolicy:
         def imagine(c: torch.Tensor) -> torch.Tensor:                                      # (N, H, M, D)
             return imagine_candidates(self.wm, self.z_hist, a_hist, c)
 
-        if getattr(self.proposer, "needs_score", False):        # MPC: the proposer optimises the task cost
-            chunks = self.proposer.propose(self.z_hist, a_hist, self.k,
-                                           lambda c: self._task_cost(pose, c, imagine(c))[0])
-        else:
-            chunks = self.proposer.propose(self.z_hist, a_hist, self.k)
+        chunks = self.proposer.propose(self.z_hist, a_hist, self.k, lambda c: self._task_cost(pose, c, imagine(c))[0])
         chunks = chunks.to(self.dtype)                                                        # (K, H, 3)
         z_future = imagine(chunks)                                                            # (K, H, M, D)
         c_safe = safety_cost(self.wm, z_now, chunks, z_future, self.safety_metric)
@@ -163,27 +171,19 @@ def build_social_wm(sim_cfg, encoder_cfg, wm_path: str, cvae_path: str, planner_
                     cem_cfg=None, diffusion_path: str | None = None):
     """The Social-WM policy from its checkpoints (what the eval worker processes call).
 
-    proposer: 'cvae' (the default: the stage-04 CVAE), 'cem' (LeWM-style MPC with `cem_cfg`) or
-    'diffusion' (the Diffusion Policy checkpoint at `diffusion_path`): the planners ablation."""
+    proposer: a name in PROPOSERS: 'cvae' (the default: the stage-04 CVAE), 'cem' (LeWM-style MPC with
+    `cem_cfg`) or 'diffusion' (the Diffusion Policy checkpoint at `diffusion_path`): the planners ablation."""
     from socialwm.encoders import make_encoder
     from socialwm.wm.model import load_world_model
 
+    if proposer not in PROPOSERS:
+        raise ValueError(f"proposer must be one of {', '.join(PROPOSERS)}, got {proposer!r}")
     device = planner_cfg.device
     if device == "auto":
         device = "cuda" if torch.cuda.is_available() else "cpu"
     wm = load_world_model(wm_path, map_location=device)
-    if proposer == "cvae":
-        from socialwm.cvae.model import load_cvae
-        chunks = CVAEProposer(load_cvae(cvae_path, map_location=device), wm.cfg.history_len,
-                              planner_cfg.proposal_temperature, planner_cfg.proposal_include_mean)
-    elif proposer == "cem":
-        from socialwm.planner.cem import CEMConfig, CEMProposer
-        chunks = CEMProposer.for_world_model(cem_cfg or CEMConfig(), wm)
-    elif proposer == "diffusion":
-        from socialwm.diffusion.model import DiffusionProposer, load_diffusion
-        chunks = DiffusionProposer(load_diffusion(diffusion_path, map_location=device), wm.cfg.history_len)
-    else:
-        raise ValueError(f"proposer must be 'cvae', 'cem' or 'diffusion', got {proposer!r}")
+    chunks = PROPOSERS[proposer](wm, planner_cfg, device, dict(cvae_path=cvae_path, cem_cfg=cem_cfg,
+                                                               diffusion_path=diffusion_path))
     encoder = make_encoder(dataclasses.replace(encoder_cfg, device=device))
     return SocialWMPolicy(wm, encoder, chunks, planner_cfg.candidates, tau if safety else None, planner_cfg.fallback,
                           jpeg_quality if planner_cfg.jpeg_roundtrip else None, name=name,
