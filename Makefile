@@ -33,7 +33,7 @@ ENCODE    := $(A)/encode_cache/manifest.json
 TRAIN_WM  := $(A)/train_wm/diagnostic.json
 TRAIN_CVAE := $(A)/train_cvae/summary.json
 EVAL_POS  := $(A)/eval_position/summary.json
-EVAL_IMG  := $(A)/eval_image_subgoal/summary.json
+EVAL_IMG  := $(A)/eval_image/summary.json
 ABLATE    := $(A)/ablations/summary.json
 REPORT    := $(A)/report/summary.json
 EVAL_SRC  := $(wildcard socialwm/eval/*.py) $(wildcard socialwm/planner/*.py) socialwm/baselines/astar.py \
@@ -46,11 +46,12 @@ ABL_SRC   := stages/07_ablations.py socialwm/ablations.py socialwm/report/ablati
              $(wildcard socialwm/latent/*.py) socialwm/collect.py socialwm/encode_cache.py socialwm/wm/data.py \
              socialwm/wm/sigreg.py $(EVAL_SRC) $(SIM_SRC)
 
-GOALS     := final_position position_subgoal final_image image_subgoal
+# the registries' names (socialwm/eval/goals.py, socialwm/ablations.py), kept equal by tests/test_pipeline.py
+GOALS     := final_image image_subgoal final_position position_subgoal
 ABLATIONS := goals planners realizable_id latent
 
 .PHONY: all test test-unit test-chain bench clean distclean venv help stamps collect encode_cache train_wm \
-        train_cvae eval_position eval_image_subgoal eval ablations ablation report bench-planner FORCE
+        train_cvae eval_position eval_image eval ablations ablation report bench-planner FORCE
 .DEFAULT_GOAL := help
 
 help:
@@ -58,7 +59,7 @@ help:
 	@echo "make test                                unit tests and the test-profile chain (2 cores, minutes)"
 	@echo "make bench                               benchmarks -> reports/\$$PROFILE/bench.md"
 	@echo "make bench-planner                       planning-step latency only -> reports/\$$PROFILE/bench_planner.md"
-	@echo "make collect | encode_cache | train_wm | train_cvae | eval_position | eval_image_subgoal"
+	@echo "make collect | encode_cache | train_wm | train_cvae | eval_position | eval_image"
 	@echo "                                         one stage and its inputs"
 	@echo "make ablations | report                  stage 07 (all ablations) | stage 08 (reports/\$$PROFILE/README.md)"
 	@echo "make eval GOAL=<$(GOALS)>"
@@ -67,7 +68,8 @@ help:
 	@echo "                                         (re)run one ablation"
 	@echo "make clean                               remove artifacts/\$$PROFILE"
 
-all: collect encode_cache train_wm train_cvae eval_position eval_image_subgoal ablations report
+# the stages in order: socialwm/sections.py STAGE_SECTIONS (tests/test_pipeline.py checks this file against it)
+all: collect encode_cache train_wm train_cvae eval_position eval_image ablations report
 
 # ---- environment -------------------------------------------------------------------------
 $(VENV_OK): requirements.txt
@@ -108,17 +110,17 @@ $(EVAL_POS): stages/05_eval_position.py $(EVAL_SRC) $(SIM_SRC) $(CORE) $(ST)/eva
 	$(PY) stages/05_eval_position.py $(STAGE_ARGS)
 eval_position: $(EVAL_POS)
 
-$(EVAL_IMG): stages/06_eval_image_subgoal.py $(EVAL_SRC) $(SIM_SRC) $(CORE) $(ST)/eval_image_subgoal.params.json \
+$(EVAL_IMG): stages/06_eval_image.py $(EVAL_SRC) $(SIM_SRC) $(CORE) $(ST)/eval_image.params.json \
              $(TRAIN_CVAE) | $(VENV_OK)
-	$(PY) stages/06_eval_image_subgoal.py $(STAGE_ARGS)
-eval_image_subgoal: $(EVAL_IMG)
+	$(PY) stages/06_eval_image.py $(STAGE_ARGS)
+eval_image: $(EVAL_IMG)
 
 # make eval GOAL=<goal>: (re)run the stage of one goal setting for that goal only; episodes whose logs
 # are current are kept, so this replays only what changed.
+EVAL_STAGE_final_image      := 06_eval_image
+EVAL_STAGE_image_subgoal    := 06_eval_image
 EVAL_STAGE_final_position   := 05_eval_position
 EVAL_STAGE_position_subgoal := 05_eval_position
-EVAL_STAGE_final_image      := 06_eval_image_subgoal
-EVAL_STAGE_image_subgoal    := 06_eval_image_subgoal
 ifneq ($(filter eval,$(MAKECMDGOALS)),)
 ifeq ($(filter $(GOAL),$(GOALS)),)
 $(error GOAL must be one of: $(GOALS) (got '$(GOAL)'); e.g. make eval GOAL=image_subgoal)
@@ -140,6 +142,7 @@ ablation: $(EVAL_POS) $(EVAL_IMG)
 	$(PY) stages/07_ablations.py $(STAGE_ARGS) --only $(NAME)
 
 $(REPORT): stages/08_report.py $(wildcard socialwm/report/*.py) $(REPORT_CORE) $(CORE) $(ST)/report.params.json \
+           socialwm/eval/goals.py \
            socialwm/kinematics.py $(wildcard socialwm/wm/*.py) socialwm/sim/floorplan.py \
            $(EVAL_POS) $(EVAL_IMG) $(ABLATE) | $(VENV_OK)
 	$(PY) stages/08_report.py $(STAGE_ARGS)

@@ -21,17 +21,22 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING
 
 from socialwm import io
 from socialwm.config import to_dict
 from socialwm.schema import check_bounds
 from socialwm.errors import ArtifactError
-from socialwm.eval.policy import GOALS
+from socialwm.eval.goals import GOALS, SETTINGS
 from socialwm.planner.cem import CEMConfig
 
+if TYPE_CHECKING:
+    from socialwm.diffusion.config import DiffusionConfig, TrainDiffusionConfig
+    from socialwm.eval.experiment import EvalSetup
+    from socialwm.latent.config import LatentAblationConfig
+
 ABLATIONS = ("goals", "planners", "realizable_id", "latent")
-GOAL_ROWS = {"final_image": "Final Image", "image_subgoal": "Image Subgoal", "final_position": "Final Position",
-             "position_subgoal": "Position Subgoal"}
 CLOSED_LOOP = ("planners", "realizable_id")
 
 
@@ -60,15 +65,16 @@ def slug(row: str) -> str:
 
 
 # ---- rows ------------------------------------------------------------------------------------
-def goals_rows(run, cfg: AblationsConfig) -> tuple[dict, dict]:
+def goals_rows(artifacts: Path) -> tuple[dict, dict]:
+    """The four goal settings' Social-WM metrics of stages 05 / 06, read from artifacts/<p>/eval/."""
     rows, episodes = {}, {}
-    for goal, row in GOAL_ROWS.items():
-        path = run.artifacts_root / "eval" / goal / "social_wm" / "metrics.json"
+    for goal in SETTINGS:
+        path = Path(artifacts) / "eval" / goal.name / "social_wm" / "metrics.json"
         if not path.is_file():
-            stage = "05 (make eval GOAL=%s)" if "position" in goal else "06 (make eval GOAL=%s)"
-            raise ArtifactError(f"{path}: missing; run stage {stage % goal}")
-        rows[row] = io.read_json(path, "eval metrics")
-        episodes.setdefault("image" if "image" in goal else "position", set()).add(rows[row]["episodes"])
+            number = "05" if goal.stage == "eval_position" else "06"
+            raise ArtifactError(f"{path}: missing; run stage {number} (make eval GOAL={goal.name})")
+        rows[goal.label] = io.read_json(path, "eval metrics")
+        episodes.setdefault(goal.target, set()).add(rows[goal.label]["episodes"])
     counts = sorted({n for ns in episodes.values() for n in ns}, reverse=True)
     n_episodes = counts[0] if len(counts) == 1 else \
         " / ".join(f"{'-'.join(map(str, sorted(ns, reverse=True)))} ({kind} goals)" for kind, ns in episodes.items())
@@ -77,77 +83,80 @@ def goals_rows(run, cfg: AblationsConfig) -> tuple[dict, dict]:
     return rows, meta
 
 
-def _social_wm_spec(run, name: str, tau, wm_variant: str = "social_wm", **extra):
+def _social_wm_spec(setup: EvalSetup, name: str, tau, wm_variant: str = "social_wm", **extra):
     from socialwm.eval.experiment import method_specs
     from socialwm.eval.runner import MethodSpec
 
-    base = method_specs(run, ["social_wm"], tau)[0]
+    base = method_specs(setup, ["social_wm"], tau)[0]
     kwargs = dict(base.kwargs, tau=tau, **extra)
     if wm_variant != "social_wm":
-        path = run.artifact("train_wm", wm_variant, "model.pt")
+        path = setup.artifacts / "train_wm" / wm_variant / "model.pt"
         if not path.is_file():
             raise ArtifactError(f"{path}: missing; stage 03 trains it when train_wm.variants lists '{wm_variant}'")
         kwargs["wm_path"] = str(path)
     return MethodSpec(name, kwargs)
 
 
-def diffusion_checkpoint(run, log) -> str:
-    """Train the Diffusion Policy proposer once per (world model, configs); returns its checkpoint."""
+def diffusion_checkpoint(setup: EvalSetup, out_dir: Path, model_cfg: DiffusionConfig,
+                         train_cfg: TrainDiffusionConfig) -> str:
+    """Train the Diffusion Policy proposer once per (world model, configs) under out_dir/diffusion;
+    returns its checkpoint."""
     from socialwm.diffusion.train import train_diffusion
     from socialwm.eval.experiment import checkpoints
     from socialwm.eval.runner import file_digest
 
-    wm_path = checkpoints(run)["wm_path"]
-    out = run.out_dir / "diffusion"
-    key = {"wm": file_digest(wm_path), "diffusion": to_dict(run.params["diffusion"]),
-           "train": to_dict(run.params["train_diffusion"])}
+    wm_path = checkpoints(setup.artifacts)["wm_path"]
+    out = Path(out_dir) / "diffusion"
+    key = {"wm": file_digest(wm_path), "diffusion": to_dict(model_cfg), "train": to_dict(train_cfg)}
     done = out / "key.json"
     if not (done.is_file() and io.read_json(done, "diffusion key") == key and (out / "model.pt").is_file()):
-        log.info("training the Diffusion Policy proposer")
-        train_diffusion(run.artifact("collect"), run.artifact("encode_cache"), wm_path, out, run.params["diffusion"],
-                        run.params["train_diffusion"], progress=run.params["train_diffusion"].progress, log=log)
+        setup.log.info("training the Diffusion Policy proposer")
+        train_diffusion(setup.artifacts / "collect", setup.artifacts / "encode_cache", wm_path, out, model_cfg,
+                        train_cfg, progress=train_cfg.progress, log=setup.log)
         io.write_json(done, key)
     return str(out / "model.pt")
 
 
-def planner_specs(run, cfg: AblationsConfig, tau: float) -> dict:
+def planner_specs(setup: EvalSetup, cfg: AblationsConfig, tau: float, out_dir: Path,
+                  diffusion: tuple[DiffusionConfig, TrainDiffusionConfig]) -> dict:
     from socialwm.eval.experiment import method_specs
 
-    return {"MPC": _social_wm_spec(run, "mpc", tau, proposer="cem", cem_cfg=cfg.cem),
-            "CVAE": method_specs(run, ["social_wm"], tau)[0],          # stage 06's run: its logs are reused
-            "Diffusion Policy": _social_wm_spec(run, "diffusion_policy", tau, proposer="diffusion",
-                                                diffusion_path=diffusion_checkpoint(run, run.log))}
+    return {"MPC": _social_wm_spec(setup, "mpc", tau, proposer="cem", cem_cfg=cfg.cem),
+            "CVAE": method_specs(setup, ["social_wm"], tau)[0],          # stage 06's run: its logs are reused
+            "Diffusion Policy": _social_wm_spec(setup, "diffusion_policy", tau, proposer="diffusion",
+                                                diffusion_path=diffusion_checkpoint(setup, out_dir, *diffusion))}
 
 
-def realizable_id_specs(run, cfg: AblationsConfig, tau: float) -> dict:
+def realizable_id_specs(setup: EvalSetup, cfg: AblationsConfig, tau: float) -> dict:
     mpc = dict(proposer="cem", cem_cfg=cfg.cem)
-    return {"Latent WM": _social_wm_spec(run, "mpc_latent_wm", None, wm_variant="latent_wm", **mpc),
-            "+ Realizable ID": _social_wm_spec(run, "mpc_no_safety", None, **mpc),
-            "Social-WM": _social_wm_spec(run, "mpc", tau, **mpc)}          # the planners ablation's MPC row
+    return {"Latent WM": _social_wm_spec(setup, "mpc_latent_wm", None, wm_variant="latent_wm", **mpc),
+            "+ Realizable ID": _social_wm_spec(setup, "mpc_no_safety", None, **mpc),
+            "Social-WM": _social_wm_spec(setup, "mpc", tau, **mpc)}          # the planners ablation's MPC row
 
 
-def closed_loop_rows(run, cfg: AblationsConfig, name: str) -> tuple[dict, dict]:
-    from socialwm.eval.experiment import episodes_for, planner_tau, thresholds
+def closed_loop_rows(name: str, cfg: AblationsConfig, setup: EvalSetup, tau: float, out_dir: Path,
+                     diffusion: tuple[DiffusionConfig, TrainDiffusionConfig]) -> tuple[dict, dict]:
+    """The planners or realizable_id rows, played on the main evaluation's episodes of `cfg.goal`."""
+    from socialwm.eval.experiment import episodes_for, thresholds
     from socialwm.eval.episodes import eval_sim_config
     from socialwm.eval.runner import evaluate
 
-    ev, sim = run.params["eval"], run.params["sim"]
-    tau = planner_tau(run, run.log)["tau"]
-    specs = (planner_specs if name == "planners" else realizable_id_specs)(run, cfg, tau)
-    episodes = episodes_for(run, "home", cfg.goal)       # the main evaluation's episodes of that goal
+    ev, sim, planner = setup.eval, setup.sim, setup.planner
+    specs = planner_specs(setup, cfg, tau, out_dir, diffusion) if name == "planners" else \
+        realizable_id_specs(setup, cfg, tau)
+    episodes = episodes_for(setup, "home", cfg.goal)       # the main evaluation's episodes of that goal
     episodes = episodes[:cfg.episodes] if cfg.episodes else episodes
     # identical runs elsewhere (stage 06, the other closed-loop ablation) are copied, not replayed
-    reuse = [run.artifacts_root / "eval" / cfg.goal / "social_wm"] + \
-            [run.out_dir / other / "mpc" for other in CLOSED_LOOP if other != name]
+    reuse = [setup.artifacts / "eval" / cfg.goal / "social_wm"] + \
+            [Path(out_dir) / other / "mpc" for other in CLOSED_LOOP if other != name]
     rows = {}
     for row, spec in specs.items():
-        rows[row] = evaluate(spec, eval_sim_config(sim, "home"), episodes, cfg.goal, run.out_dir / name / slug(row),
-                             ev.subgoal_spacing_m, ev.workers, run.params["planner"].num_threads, ev.progress,
+        rows[row] = evaluate(spec, eval_sim_config(sim, "home"), episodes, cfg.goal, Path(out_dir) / name / slug(row),
+                             ev.subgoal_spacing_m, ev.workers, planner.num_threads, ev.progress,
                              thresholds(sim), reuse_from=reuse)
         m = rows[row]
-        run.log.info("%s/%s: SR %.3f SPL %.3f PSC %.3f H-Coll %.3f latency %.1f ms", name, row, m["SR"], m["SPL"],
-                     m["PSC"], m["H-Coll"], m["latency_ms"]["median"] or 0)
-    planner = run.params["planner"]
+        setup.log.info("%s/%s: SR %.3f SPL %.3f PSC %.3f H-Coll %.3f latency %.1f ms", name, row, m["SR"], m["SPL"],
+                       m["PSC"], m["H-Coll"], m["latency_ms"]["median"] or 0)
     settings = {"goal": cfg.goal, "episodes": len(episodes), "candidates K": planner.candidates,
                 "tau": round(tau, 4), "safety metric": planner.safety_metric,
                 "CEM (samples / iterations / elites)": f"{cfg.cem.samples} / {cfg.cem.iterations} / {cfg.cem.elites}"}
@@ -161,13 +170,12 @@ def closed_loop_rows(run, cfg: AblationsConfig, name: str) -> tuple[dict, dict]:
     return rows, {"goal": cfg.goal, "episodes": len(episodes), "settings": settings, "notes": notes}
 
 
-def latent_rows(run, cfg: AblationsConfig) -> tuple[dict, dict]:
+def latent_rows(setup: EvalSetup, lat: LatentAblationConfig, out_dir: Path) -> tuple[dict, dict]:
     from socialwm.latent import run_latent_ablation
 
-    lat = run.params["latent_ablation"]
-    out = run.out_dir / "latent"
-    r = run.params["sim"].robot
-    rows = run_latent_ablation(run.artifact("collect"), run.artifact("encode_cache"), out, lat, run.params["encoder"],
+    out = Path(out_dir) / "latent"
+    r = setup.sim.robot
+    rows = run_latent_ablation(setup.artifacts / "collect", setup.artifacts / "encode_cache", out, lat, setup.encoder,
                                action_low=(r.fwd_min_m, -r.lat_max_m, -r.yaw_max_rad),
                                action_high=(r.fwd_max_m, r.lat_max_m, r.yaw_max_rad))
     done = io.read_json(out / "meta.json", "latent ablation meta") if (out / "meta.json").is_file() else {}
@@ -182,14 +190,17 @@ def latent_rows(run, cfg: AblationsConfig) -> tuple[dict, dict]:
     return rows, {"settings": {k: v for k, v in to_dict(lat).items() if k in keys}, "notes": notes}
 
 
-def run_ablation(run, cfg: AblationsConfig, name: str) -> dict:
-    """Run one ablation; write ablations/<name>.json and .meta.json; return its rows."""
+def run_ablation(name: str, cfg: AblationsConfig, setup: EvalSetup, tau: float, out_dir: Path,
+                 diffusion: tuple[DiffusionConfig, TrainDiffusionConfig], latent: LatentAblationConfig) -> dict:
+    """Run one ablation; write out_dir/<name>.json and .meta.json; return its rows. tau: the stage's
+    calibrated threshold; diffusion: the planners ablation's (model, training) configs; latent: the
+    latent ablation's config."""
     if name == "goals":
-        rows, meta = goals_rows(run, cfg)
+        rows, meta = goals_rows(setup.artifacts)
     elif name in CLOSED_LOOP:
-        rows, meta = closed_loop_rows(run, cfg, name)
+        rows, meta = closed_loop_rows(name, cfg, setup, tau, out_dir, diffusion)
     else:
-        rows, meta = latent_rows(run, cfg)
-    io.write_json(run.out_dir / f"{name}.json", rows)
-    io.write_json(run.out_dir / f"{name}.meta.json", meta)
+        rows, meta = latent_rows(setup, latent, out_dir)
+    io.write_json(Path(out_dir) / f"{name}.json", rows)
+    io.write_json(Path(out_dir) / f"{name}.meta.json", meta)
     return rows

@@ -3,7 +3,7 @@
 A stage script is::
 
     with pipeline.stage("collect") as run:
-        cfg = run.params["collect"]          # typed config objects
+        cfg = run.params["collect"]          # typed config objects, only the sections of its stamp
         ...write under run.out_dir...
         run.summary(episodes=..., transitions=...)
 
@@ -25,12 +25,12 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, Iterator, Mapping
 
 from socialwm import io
 from socialwm.config import ParamsError, load_params, resolve_raw
 from socialwm.errors import PipelineError
-from socialwm.sections import STAGE_SECTIONS  # stage -> params sections of its stamp
+from socialwm.sections import STAGE_SECTIONS  # the stage list: stage -> params sections of its stamp
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -90,11 +90,37 @@ def git_commit() -> str:
         return "unknown"
 
 
+class StageParams(Mapping):
+    """A stage's view of the typed params: the sections its stamp covers (STAGE_SECTIONS), no other;
+    reading another one is an error naming the stage and the section, so that what a stage reads
+    cannot drift from what makes it stale."""
+
+    def __init__(self, stage_name: str, params: dict[str, Any]):
+        self.stage_name = stage_name
+        self._sections = {section: params[section] for section in STAGE_SECTIONS[stage_name]}
+
+    def __getitem__(self, section: str) -> Any:
+        if section not in self._sections:
+            raise ParamsError(f"stage '{self.stage_name}' reads params section '{section}', which its stamp does not "
+                              f"cover ({', '.join(self._sections)}); add it to STAGE_SECTIONS['{self.stage_name}'] "
+                              "in socialwm/sections.py")
+        return self._sections[section]
+
+    def __contains__(self, section) -> bool:
+        return section in self._sections
+
+    def __iter__(self):
+        return iter(self._sections)
+
+    def __len__(self) -> int:
+        return len(self._sections)
+
+
 @dataclass
 class StageRun:
     name: str
     profile: str
-    params: dict[str, Any]
+    params: StageParams
     out_dir: Path
     report_dir: Path
     artifacts_root: Path
@@ -116,10 +142,10 @@ def _update_run_json(report_dir: Path, profile: str, stage_name: str, seconds: f
         run = json.loads(path.read_text()) if path.exists() else {}
     except json.JSONDecodeError:
         run = {}
-    stages = run.get("stages", {})
+    stages = {k: v for k, v in run.get("stages", {}).items() if k in STAGE_SECTIONS}  # renamed stages: gone
     stages[stage_name] = round(seconds, 2)
     commit = git_commit()
-    commits = run.get("stage_commits", {})
+    commits = {k: v for k, v in run.get("stage_commits", {}).items() if k in STAGE_SECTIONS}
     commits[stage_name] = commit
     starts = {k: v for k, v in run.get("stage_started", {}).items() if k in stages}
     starts[stage_name] = started
@@ -148,7 +174,7 @@ def stage(name: str, argv: list[str] | None = None, add_args=None) -> Iterator[S
         add_args(parser)
     args = parser.parse_args(argv)
     try:
-        params = load_params(args.params, args.profile)
+        params = StageParams(name, load_params(args.params, args.profile))
     except ParamsError as err:
         print(f"error: {err}", file=sys.stderr)
         raise SystemExit(2) from None

@@ -6,18 +6,26 @@ depends on) so that registering a new section or stage does not make every earli
 """
 from __future__ import annotations
 
-# Stage name -> the params sections whose change makes it stale. Code and input artifacts
-# are tracked by the Makefile; this is only the params half of the staleness rule.
+# The stage list, in order (stage N is stages/<NN>_<name>.py, its artifacts artifacts/<profile>/<name>/,
+# its make target `make <name>`), with the params sections whose change makes it stale: its stamp,
+# and all that `pipeline.StageRun.params` lets it read. Code and input artifacts are tracked by the
+# Makefile; this is only the params half of the staleness rule.
 STAGE_SECTIONS: dict[str, tuple[str, ...]] = {
     "collect": ("sim", "collect"),
     "encode_cache": ("encoder", "encode_cache"),
-    "train_wm": ("world_model", "train_wm"),
-    "train_cvae": ("world_model", "cvae", "train_cvae"),
-    "eval_position": ("sim", "encoder", "planner", "eval"),
-    "eval_image_subgoal": ("sim", "encoder", "planner", "eval"),
-    "ablations": ("sim", "encoder", "planner", "eval", "ablations", "diffusion", "train_diffusion", "latent_ablation"),
+    "train_wm": ("sim", "world_model", "train_wm"),                       # sim: the robot's action bounds
+    "train_cvae": ("sim", "world_model", "cvae", "train_cvae"),
+    "eval_position": ("sim", "collect", "encoder", "world_model", "planner", "eval"),  # collect: JPEG quality
+    "eval_image": ("sim", "collect", "encoder", "world_model", "planner", "eval"),
+    "ablations": ("sim", "collect", "encoder", "world_model", "planner", "eval", "ablations", "diffusion",
+                  "train_diffusion", "latent_ablation"),
     "report": ("sim", "planner", "eval", "report"),
 }
+
+
+def stage_script(name: str) -> str:
+    """'eval_image' -> 'stages/06_eval_image.py'."""
+    return f"stages/{list(STAGE_SECTIONS).index(name) + 1:02d}_{name}.py"
 
 
 def section_types() -> dict[str, type]:

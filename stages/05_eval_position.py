@@ -1,6 +1,6 @@
 """Stage 05: closed-loop evaluation with position goals (paper Table "main results", "goal settings").
 
-Reads:  params.yaml sections `sim`, `encoder`, `planner`, `eval` (and `collect.jpeg_quality`);
+Reads:  params.yaml sections `sim`, `encoder`, `world_model`, `planner`, `eval` (and `collect.jpeg_quality`);
         artifacts/<profile>/train_wm/social_wm/model.pt, artifacts/<profile>/train_cvae/model.pt,
         the val split of collect + encode_cache (to calibrate tau).
 Writes: artifacts/<profile>/eval/{final_position,position_subgoal}/<method>/{metrics.json, episodes.csv, episodes/},
@@ -15,20 +15,21 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from socialwm import io, pipeline  # noqa: E402
 from socialwm.eval import experiment  # noqa: E402
+from socialwm.eval.goals import stage_goals  # noqa: E402
 
-GOALS = ("final_position", "position_subgoal")
+GOALS = stage_goals("eval_position")
 
 
 def main():  # guarded: the evaluation's worker processes (spawn) import this file
     with pipeline.stage("eval_position", add_args=lambda p: p.add_argument("--goal", choices=GOALS)) as run:
-        ev = run.params["eval"]
-        tau = experiment.planner_tau(run, run.log)
+        setup = experiment.EvalSetup.from_params(run.params, run.artifacts_root, run.report_dir, run.log)
+        tau = experiment.planner_tau(setup)
         run.log.info("tau = %.4f (%s; chunk AUROC %s)", tau["tau"], tau["rule"], tau.get("auroc_chunks"))
-        methods = experiment.method_specs(run, ev.methods, tau["tau"])
+        methods = experiment.method_specs(setup, setup.eval.methods, tau["tau"])
         goals = [run.extra_args.goal] if run.extra_args.goal else list(GOALS)
-        results = {goal: experiment.run_goal(run, goal, "home", methods) for goal in goals}
-        if ev.transfer_episodes and not run.extra_args.goal:
-            results["transfer/final_position"] = experiment.run_goal(run, "final_position", "transfer", methods)
+        results = {goal: experiment.run_goal(setup, goal, "home", methods, tau) for goal in goals}
+        if setup.eval.transfer_episodes and not run.extra_args.goal:
+            results["transfer/final_position"] = experiment.run_goal(setup, "final_position", "transfer", methods, tau)
         path = run.out_dir / "summary.json"
         previous = io.read_json(path, "stage summary") if path.exists() else {}
         io.write_json(path, {"tau": tau["tau"], "results": {**previous.get("results", {}), **experiment.summary(results)}})

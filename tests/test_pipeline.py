@@ -86,8 +86,8 @@ def test_an_eval_setting_reruns_the_eval_stages_only(chain, tmp_path):
     edited = make(*args, f"PARAMS={params}")
     assert edited.returncode == 0, edited.stdout[-2000:] + edited.stderr[-2000:]
     ran = [s for s in ("01_collect", "02_encode_cache", "03_train_wm", "04_train_cvae", "05_eval_position",
-                       "06_eval_image_subgoal", "07_ablations", "08_report") if f"stages/{s}.py" in edited.stdout]
-    assert ran == ["05_eval_position", "06_eval_image_subgoal", "07_ablations", "08_report"], edited.stdout
+                       "06_eval_image", "07_ablations", "08_report") if f"stages/{s}.py" in edited.stdout]
+    assert ran == ["05_eval_position", "06_eval_image", "07_ablations", "08_report"], edited.stdout
 
 
 def test_editing_one_section_reruns_its_stage_and_downstream_only(chain, tmp_path):
@@ -157,3 +157,56 @@ def test_run_json_starts_at_the_first_stage_of_this_run_not_a_committed_one(tmp_
     assert run["started"] == "2026-12-13T10:00:00+00:00"
     assert run["stages"] == {"collect": 100.0, "report": 12.0, "encode_cache": 400.0}  # report: its last run
     assert set(run["stage_started"]) == {"collect", "encode_cache"}
+
+
+def test_a_stage_reads_only_the_params_sections_of_its_stamp():
+    import pytest
+
+    from socialwm.config import ParamsError, load_params
+    from socialwm.pipeline import StageParams
+
+    view = StageParams("encode_cache", load_params(ROOT / "params.yaml", "test"))
+    assert set(view) == {"encoder", "encode_cache"} and "sim" not in view
+    assert view["encoder"].name
+    with pytest.raises(ParamsError, match=r"stage 'encode_cache' reads params section 'sim'"):
+        view["sim"]
+
+
+def makefile_var(name: str) -> list[str]:
+    line = next(l for l in (ROOT / "Makefile").read_text().splitlines() if l.startswith(f"{name} ") or
+                l.startswith(f"{name}:"))
+    return line.split("=" if ":=" in line else ":", 1)[1].split()
+
+
+def test_the_makefile_and_the_stage_scripts_follow_the_stage_registry():
+    from socialwm.sections import STAGE_SECTIONS, stage_script
+
+    makefile = (ROOT / "Makefile").read_text()
+    assert makefile_var("all") == list(STAGE_SECTIONS)
+    scripts = sorted(str(p.relative_to(ROOT)) for p in (ROOT / "stages").glob("*.py"))
+    assert scripts == sorted(stage_script(name) for name in STAGE_SECTIONS)
+    for name in STAGE_SECTIONS:
+        assert f"\t$(PY) {stage_script(name)} $(STAGE_ARGS)\n" in makefile and f"\n{name}: $(" in makefile, name
+        assert f"$(ST)/{name}.params.json" in makefile, name
+        assert f'pipeline.stage("{name}"' in (ROOT / stage_script(name)).read_text(), name
+
+
+def test_the_makefile_lists_the_goal_settings_and_ablations_of_the_registries():
+    from socialwm.ablations import ABLATIONS
+    from socialwm.eval.goals import GOALS, SETTINGS
+    from socialwm.sections import STAGE_SECTIONS, stage_script
+
+    assert makefile_var("GOALS") == list(GOALS) and makefile_var("ABLATIONS") == list(ABLATIONS)
+    for goal in SETTINGS:
+        assert goal.stage in STAGE_SECTIONS
+        assert f"stages/{makefile_var(f'EVAL_STAGE_{goal.name}')[0]}.py" == stage_script(goal.stage)
+
+
+def test_run_json_forgets_stages_no_longer_in_the_pipeline(tmp_path):
+    from socialwm.pipeline import _update_run_json
+
+    (tmp_path / "run.json").write_text(json.dumps({"stages": {"collect": 90.0, "old_stage": 12.0},
+                                                   "stage_commits": {"old_stage": "abc"}}))
+    _update_run_json(tmp_path, "default", "collect", 100.0, "2026-12-13T10:00:00+00:00")
+    run = json.loads((tmp_path / "run.json").read_text())
+    assert run["stages"] == {"collect": 100.0} and set(run["stage_commits"]) == {"collect"}

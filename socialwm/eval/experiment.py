@@ -1,4 +1,7 @@
-"""What stages 05 and 06 share: the fixed episodes, tau, the method list and one goal setting's run.
+"""What stages 05, 06 and 07 share: the fixed episodes, tau, the method list and one goal setting's run.
+
+A stage builds one `EvalSetup` (typed configs, paths, logger), computes tau once with `planner_tau`
+and passes both down; nothing here reads params.yaml or calibrates on its own.
 
 Layout (docs/artifacts.md):
     artifacts/<p>/eval/episodes_<family>.json          the fixed test episodes
@@ -8,12 +11,46 @@ Layout (docs/artifacts.md):
 """
 from __future__ import annotations
 
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
 from socialwm import io
 from socialwm.config import to_dict
 from socialwm.eval.episodes import eval_sim_config, load_or_make_episode_set
-from socialwm.eval.runner import IMAGE_GOALS, MethodSpec, evaluate, file_digest
+from socialwm.eval.goals import IMAGE_GOALS
+from socialwm.eval.runner import MethodSpec, evaluate, file_digest
+
+if TYPE_CHECKING:
+    from socialwm.encoders.config import EncoderConfig
+    from socialwm.eval.config import EvalConfig, PlannerConfig
+    from socialwm.sim.config import SimConfig
+    from socialwm.wm.config import WorldModelConfig
 
 TRANSFER_DIR = "eval_transfer"
+
+
+@dataclass(frozen=True)
+class EvalSetup:
+    """What a closed-loop evaluation reads: the typed params sections, the collection's JPEG quality,
+    artifacts/<profile> (`artifacts`), reports/<profile> (`reports`) and the stage's logger."""
+
+    sim: SimConfig
+    encoder: EncoderConfig
+    world_model: WorldModelConfig
+    planner: PlannerConfig
+    eval: EvalConfig
+    jpeg_quality: int
+    artifacts: Path
+    reports: Path
+    log: logging.Logger
+
+    @classmethod
+    def from_params(cls, params, artifacts: Path, reports: Path, log: logging.Logger) -> "EvalSetup":
+        """From a stage's params view (it must cover sim, collect, encoder, world_model, planner, eval)."""
+        return cls(params["sim"], params["encoder"], params["world_model"], params["planner"], params["eval"],
+                   params["collect"].jpeg_quality, Path(artifacts), Path(reports), log)
 
 
 def thresholds(sim_cfg) -> dict:
@@ -22,9 +59,10 @@ def thresholds(sim_cfg) -> dict:
                 personal_space_m=ep.personal_space_m, max_steps=ep.max_steps)
 
 
-def checkpoints(run) -> dict:
-    paths = {"wm_path": run.artifact("train_wm", "social_wm", "model.pt"),
-             "cvae_path": run.artifact("train_cvae", "model.pt")}
+def checkpoints(artifacts: Path) -> dict:
+    """{wm_path, cvae_path} under artifacts/<profile>, or FileNotFoundError naming the stage to run."""
+    paths = {"wm_path": Path(artifacts) / "train_wm" / "social_wm" / "model.pt",
+             "cvae_path": Path(artifacts) / "train_cvae" / "model.pt"}
     for what, path in paths.items():
         if not path.is_file():
             stage = "03 (make train_wm)" if what == "wm_path" else "04 (make train_cvae)"
@@ -32,85 +70,85 @@ def checkpoints(run) -> dict:
     return {k: str(v) for k, v in paths.items()}
 
 
-def planner_tau(run, log) -> dict:
-    """tau for the Social-WM planner: fixed in params, or calibrated on validation chunks (cached)."""
+def planner_tau(setup: EvalSetup) -> dict:
+    """tau for the Social-WM planner: fixed in params, or calibrated on validation chunks (cached in
+    artifacts/<p>/eval/planner_calibration.json). Returns {tau, rule, ...}."""
     from socialwm.planner.calibrate import CALIBRATION_FIELDS, calibrate_tau
     from socialwm.wm.data import open_split
     from socialwm.wm.model import load_world_model
 
-    planner = run.params["planner"]
-    wm_path = checkpoints(run)["wm_path"]
+    planner = setup.planner
+    wm_path = checkpoints(setup.artifacts)["wm_path"]
     key = {"wm": file_digest(wm_path), "planner": {k: v for k, v in to_dict(planner).items() if k in CALIBRATION_FIELDS}}
-    path = run.artifacts_root / "eval" / "planner_calibration.json"
+    path = setup.artifacts / "eval" / "planner_calibration.json"
     if path.exists():
         cached = io.read_json(path, "planner calibration")
         if cached.get("key") == key:
             return cached
-    log.info("calibrating tau on validation chunks (%s)", planner.tau_rule if planner.tau is None else "fixed")
+    setup.log.info("calibrating tau on validation chunks (%s)", planner.tau_rule if planner.tau is None else "fixed")
     wm = load_world_model(wm_path)
-    val = open_split(run.artifact("collect"), run.artifact("encode_cache"), "val")
+    val = open_split(setup.artifacts / "collect", setup.artifacts / "encode_cache", "val")
     result = {**calibrate_tau(wm, val, planner), "key": key}
     io.write_json(path, result)
     return result
 
 
-def method_specs(run, methods, tau: float) -> list[MethodSpec]:
+def method_specs(setup: EvalSetup, methods, tau: float | None) -> list[MethodSpec]:
     specs = []
     for name in methods:
         if name == "social_wm":
-            ck = checkpoints(run)
-            specs.append(MethodSpec("social_wm", dict(encoder_cfg=run.params["encoder"], planner_cfg=run.params["planner"],
-                                                       tau=tau, jpeg_quality=run.params["collect"].jpeg_quality, **ck)))
+            ck = checkpoints(setup.artifacts)
+            specs.append(MethodSpec("social_wm", dict(encoder_cfg=setup.encoder, planner_cfg=setup.planner,
+                                                       tau=tau, jpeg_quality=setup.jpeg_quality, **ck)))
         else:
             specs.append(MethodSpec(name))
     return specs
 
 
-def episodes_for(run, family: str, goal: str | None = None) -> list[dict]:
+def episodes_for(setup: EvalSetup, family: str, goal: str | None = None) -> list[dict]:
     """The fixed test episodes of a family; for an image goal, the first `eval.image_episodes` of them."""
-    ev = run.params["eval"]
+    ev = setup.eval
     n = ev.episodes if family == "home" else ev.transfer_episodes
-    episodes = load_or_make_episode_set(run.artifacts_root / "eval" / f"episodes_{family}.json", run.params["sim"],
+    episodes = load_or_make_episode_set(setup.artifacts / "eval" / f"episodes_{family}.json", setup.sim,
                                         family, n, ev.seed)
     if goal in IMAGE_GOALS and ev.image_episodes:
         episodes = episodes[:ev.image_episodes]
     return episodes
 
 
-def run_goal(run, goal: str, family: str, methods: list[MethodSpec]) -> dict[str, dict]:
-    """Evaluate every method on one goal setting and family; returns {method: metrics}."""
+def run_goal(setup: EvalSetup, goal: str, family: str, methods: list[MethodSpec], tau: dict) -> dict[str, dict]:
+    """Evaluate every method on one goal setting and family; returns {method: metrics}. tau: `planner_tau`'s
+    result, for the report's text."""
     from socialwm.report.eval import write_eval_report
 
-    ev, sim = run.params["eval"], run.params["sim"]
+    ev, sim, planner = setup.eval, setup.sim, setup.planner
     cfg = eval_sim_config(sim, family)
-    root = run.artifacts_root / ("eval" if family == "home" else TRANSFER_DIR) / goal
-    episodes = episodes_for(run, family, goal)
+    root = setup.artifacts / ("eval" if family == "home" else TRANSFER_DIR) / goal
+    episodes = episodes_for(setup, family, goal)
     results, dirs = {}, {}
     for method in methods:
         if goal in IMAGE_GOALS and method.name != "social_wm":
             continue                      # the baselines follow the route; goal images change nothing for them
         out = root / method.name
         results[method.name] = evaluate(method, cfg, episodes, goal, out, ev.subgoal_spacing_m, ev.workers,
-                                        run.params["planner"].num_threads, ev.progress, thresholds(sim))
+                                        planner.num_threads, ev.progress, thresholds(sim))
         dirs[method.name] = out
         m = results[method.name]
-        run.log.info("%s/%s/%s: SR %.3f SPL %.3f PSC %.3f H-Coll %.3f timeout %.3f latency %.1f ms", family, goal,
-                     method.name, m["SR"], m["SPL"], m["PSC"], m["H-Coll"], m["timeout"], m["latency_ms"]["median"] or 0)
+        setup.log.info("%s/%s/%s: SR %.3f SPL %.3f PSC %.3f H-Coll %.3f timeout %.3f latency %.1f ms", family, goal,
+                       method.name, m["SR"], m["SPL"], m["PSC"], m["H-Coll"], m["timeout"], m["latency_ms"]["median"] or 0)
     settings = {"family / split": f"{family} / test", "episodes": len(episodes),
                 "max steps": sim.episode.max_steps, "subgoal spacing [m]": ev.subgoal_spacing_m,
-                "planner": f"K={run.params['planner'].candidates}, fallback {run.params['planner'].fallback}"
-                           + (f", {run.params['planner'].position_distance} position cost" if goal not in IMAGE_GOALS
-                              else "")}
+                "planner": f"K={planner.candidates}, fallback {planner.fallback}"
+                           + (f", {planner.position_distance} position cost" if goal not in IMAGE_GOALS else "")}
     name = f"eval_{goal}" if family == "home" else f"eval_transfer_{goal}"
-    write_eval_report(run.report_dir, goal, family, results, dirs, settings, ev.plot_episodes,
-                      sim.episode.collision_dist_m, name=name, differences=differences(run, len(episodes)))
+    write_eval_report(setup.reports, goal, family, results, dirs, settings, ev.plot_episodes,
+                      sim.episode.collision_dist_m, name=name, differences=differences(setup, len(episodes), tau))
     return results
 
 
-def differences(run, n_episodes: int) -> list[str]:
-    """What a reader must know before comparing this run's table with the paper's."""
-    enc, planner, wm = run.params["encoder"], run.params["planner"], run.params["world_model"]
-    tau = planner_tau(run, run.log)
+def differences(setup: EvalSetup, n_episodes: int, tau: dict) -> list[str]:
+    """What a reader must know before comparing this run's table with the paper's; tau: `planner_tau`'s result."""
+    enc, planner, wm = setup.encoder, setup.planner, setup.world_model
     return [
         "Simulator: our 2D crowd world (pymunk physics, ORCA pedestrians, ray-cast egocentric RGB, procedural "
         "floorplans); the paper uses Habitat 3.0 with Social-HM3D / Social-MP3D scans and humanoid avatars.",

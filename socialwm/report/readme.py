@@ -14,20 +14,17 @@ import numpy as np
 
 from socialwm import io
 from socialwm.errors import ArtifactError
+from socialwm.eval.goals import SETTINGS
 from socialwm.report.collisions import anatomy_section
 from socialwm.report.config import ReportConfig
 from socialwm.report.eval import LABELS, RATES, rate_cell
 from socialwm.report.figures import md_table
 from socialwm.report.paper import paper_numbers
+from socialwm.sections import STAGE_SECTIONS
 
-STAGES = {"collect": "01 (`make collect`)", "encode_cache": "02 (`make encode_cache`)",
-          "train_wm": "03 (`make train_wm`)", "train_cvae": "04 (`make train_cvae`)",
-          "eval_position": "05 (`make eval_position`)", "eval_image_subgoal": "06 (`make eval_image_subgoal`)",
-          "ablations": "07 (`make ablations`)"}
-GOALS = {"final_image": "Final Image", "image_subgoal": "Image Subgoal", "final_position": "Final Position",
-         "position_subgoal": "Position Subgoal"}
-GOAL_STAGE = {"final_position": "eval_position", "position_subgoal": "eval_position",
-              "final_image": "eval_image_subgoal", "image_subgoal": "eval_image_subgoal"}
+STAGES = {name: f"{i:02d} (`make {name}`)" for i, name in enumerate(STAGE_SECTIONS, 1)}  # stage -> how to run it
+GOALS = {g.name: g.label for g in SETTINGS}
+GOAL_STAGE = {g.name: g.stage for g in SETTINGS}
 PAPER_MAIN_ROWS = {"astar": "A*", "orca": "ORCA", "habitat_official": "Habitat-official", "falcon": "Falcon",
                    "navthinker": "NavThinker", "social_wm": "Social-WM"}
 ID_ROWS = {"Latent WM": ("✗", "✗"), "+ Realizable ID": ("✓", "✗"), "Social-WM": ("✓", "✓")}

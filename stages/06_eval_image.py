@@ -1,0 +1,37 @@
+"""Stage 06: closed-loop evaluation with image goals, final image and image subgoal (paper Table "goal settings").
+
+Reads:  params.yaml sections `sim`, `encoder`, `world_model`, `planner`, `eval` (and `collect.jpeg_quality`);
+        the world-model and CVAE checkpoints (stages 03, 04) and tau (calibrated as in stage 05, shared
+        through eval/planner_calibration.json).
+Writes: artifacts/<profile>/eval/{final_image,image_subgoal}/social_wm/{metrics.json, episodes.csv, episodes/},
+        artifacts/<profile>/eval_image/summary.json, reports/<profile>/eval_<goal>.md (+ figures).
+Goal images are rendered at the goal / at each topological-memory node, facing along the route,
+without pedestrians. `--goal G` evaluates one goal setting only (`make eval GOAL=G`).
+"""
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from socialwm import io, pipeline  # noqa: E402
+from socialwm.eval import experiment  # noqa: E402
+from socialwm.eval.goals import stage_goals  # noqa: E402
+
+GOALS = stage_goals("eval_image")
+
+
+def main():  # guarded: the evaluation's worker processes (spawn) import this file
+    with pipeline.stage("eval_image", add_args=lambda p: p.add_argument("--goal", choices=GOALS)) as run:
+        setup = experiment.EvalSetup.from_params(run.params, run.artifacts_root, run.report_dir, run.log)
+        tau = experiment.planner_tau(setup)
+        methods = experiment.method_specs(setup, ["social_wm"], tau["tau"])
+        goals = [run.extra_args.goal] if run.extra_args.goal else list(GOALS)
+        results = {goal: experiment.run_goal(setup, goal, "home", methods, tau) for goal in goals}
+        path = run.out_dir / "summary.json"
+        previous = io.read_json(path, "stage summary").get("results", {}) if path.exists() else {}
+        io.write_json(path, {"tau": tau["tau"], "results": {**previous, **experiment.summary(results)}})
+        run.summary(**{f"{goal}_sr": r["social_wm"]["SR"] for goal, r in results.items()})
+
+
+if __name__ == "__main__":
+    main()
