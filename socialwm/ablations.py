@@ -20,38 +20,15 @@ Layout (docs/artifacts.md):
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass, field
 
 from socialwm import io
 from socialwm.config import to_dict
-from socialwm.schema import check_bounds
 from socialwm.errors import ArtifactError
-from socialwm.eval.policy import GOALS
-from socialwm.planner.cem import CEMConfig
+from socialwm.eval.config import ABLATIONS, AblationsConfig
 
-ABLATIONS = ("goals", "planners", "realizable_id", "latent")
 GOAL_ROWS = {"final_image": "Final Image", "image_subgoal": "Image Subgoal", "final_position": "Final Position",
              "position_subgoal": "Position Subgoal"}
 CLOSED_LOOP = ("planners", "realizable_id")
-
-
-@dataclass(frozen=True)
-class AblationsConfig:
-    """Stage 07. run: which ablations (in order; `latent` needs no closed loop); goal: the goal setting
-    of the planners and realizable_id ablations (the paper: image_subgoal); episodes: the first N of
-    the main evaluation's home test episodes of that goal (0 = all it plays: `eval.episodes`, or
-    `eval.image_episodes` for an image goal); cem: the MPC planner (LeWM's CEM)."""
-
-    run: list[str] = field(default_factory=lambda: list(ABLATIONS))
-    goal: str = field(default="image_subgoal", metadata={"choices": list(GOALS)})
-    episodes: int = field(default=0, metadata={"min": 0})
-    cem: CEMConfig = field(default_factory=CEMConfig)
-
-    def __post_init__(self):
-        check_bounds(self)
-        unknown = [name for name in self.run if name not in ABLATIONS]
-        if unknown:
-            raise ValueError(f"run: unknown ablation(s) {unknown}; choose from {list(ABLATIONS)}")
 
 
 def slug(row: str) -> str:

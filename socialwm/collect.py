@@ -26,13 +26,14 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from socialwm import io
+from socialwm.sim.config import CollectConfig
 
 CHUNK_MODES = ("proceed", "turn", "wait", "bypass", "toward_human")
 # In-place intents command no translation at all (as Habitat's stop and turn actions): noise
@@ -42,39 +43,6 @@ IN_PLACE_MODES = ("turn", "wait")
 # Bumped when the behaviour policy changes what it commands, so that shards of an older policy
 # are not kept on a rerun with the same configuration.
 BEHAVIOUR_VERSION = 2
-
-
-@dataclass(frozen=True)
-class CollectConfig:
-    train_episodes: int = field(default=1200, metadata={"min": 1})
-    val_episodes: int = field(default=150, metadata={"min": 1})
-    train_scenes: int = field(default=40, metadata={"min": 1})
-    val_scenes: int = field(default=10, metadata={"min": 1})
-    max_steps: int = field(default=45, metadata={"min": 2, "max": 500})
-    episodes_per_shard: int = field(default=50, metadata={"min": 1})
-    workers: int = field(default=0, metadata={"min": 0})  # 0 = one per CPU core
-    jpeg_quality: int = field(default=95, metadata={"min": 50, "max": 100})
-    seed: int = field(default=0, metadata={"min": 0})
-    # behaviour policy: chunk intent probabilities (normalised), chunk length range, noise
-    p_proceed: float = field(default=0.45, metadata={"min": 0.0, "max": 1.0})
-    p_turn: float = field(default=0.1, metadata={"min": 0.0, "max": 1.0})
-    p_wait: float = field(default=0.2, metadata={"min": 0.0, "max": 1.0})
-    p_bypass: float = field(default=0.2, metadata={"min": 0.0, "max": 1.0})
-    p_toward_human: float = field(default=0.05, metadata={"min": 0.0, "max": 1.0})
-    chunk_min_steps: int = field(default=3, metadata={"min": 1})
-    chunk_max_steps: int = field(default=10, metadata={"min": 1})
-    action_noise: float = field(default=0.15, metadata={"min": 0.0, "max": 1.0})  # fraction of each bound
-    calibration_episodes: int = field(default=80, metadata={"min": 0})
-
-    def __post_init__(self):
-        if self.chunk_max_steps < self.chunk_min_steps:
-            raise ValueError("chunk_max_steps must be >= chunk_min_steps")
-        if sum(self.chunk_probs) <= 0:
-            raise ValueError("at least one chunk probability (p_*) must be positive")
-
-    @property
-    def chunk_probs(self) -> tuple[float, ...]:
-        return (self.p_proceed, self.p_turn, self.p_wait, self.p_bypass, self.p_toward_human)
 
 
 class BehaviourPolicy:

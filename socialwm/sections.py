@@ -22,15 +22,14 @@ STAGE_SECTIONS: dict[str, tuple[str, ...]] = {
 
 def section_types() -> dict[str, type]:
     """Section name -> dataclass. Imported lazily so `socialwm.config` stays light."""
-    from socialwm.ablations import AblationsConfig
-    from socialwm.collect import CollectConfig
     from socialwm.cvae.config import CVAEConfig, TrainCVAEConfig
-    from socialwm.encoders.config import EncodeCacheConfig, EncoderConfig
     from socialwm.diffusion.config import DiffusionConfig, TrainDiffusionConfig
-    from socialwm.eval.config import EvalConfig, PlannerConfig
+    from socialwm.encoders.config import EncodeCacheConfig, EncoderConfig
+    from socialwm.eval.config import AblationsConfig, EvalConfig
     from socialwm.latent.config import LatentAblationConfig
+    from socialwm.planner.config import PlannerConfig
     from socialwm.report.config import ReportConfig
-    from socialwm.sim.config import SimConfig
+    from socialwm.sim.config import CollectConfig, SimConfig
     from socialwm.wm.config import TrainWMConfig, WorldModelConfig
 
     return {

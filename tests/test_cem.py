@@ -4,7 +4,8 @@ Social-WM policy its k cheapest chunks."""
 import pytest
 import torch
 
-from socialwm.planner.cem import CEMConfig, CEMProposer
+from socialwm.planner.cem import CEMProposer
+from socialwm.planner.config import CEMConfig
 from socialwm.wm.model import ActionNormalizer
 from test_wm import HIGH, LOW
 

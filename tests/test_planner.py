@@ -165,7 +165,7 @@ def test_tau_calibration_reads_only_the_fields_of_its_cache_key(monkeypatch, tau
     # read beyond them would let a changed setting reuse a stale tau
     import dataclasses
 
-    from socialwm.eval.config import PlannerConfig
+    from socialwm.planner.config import PlannerConfig
     from socialwm.planner import calibrate
 
     rng = np.random.default_rng(0)

@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from socialwm.eval.config import TAU_RULES
+from socialwm.planner.config import TAU_RULES
 from socialwm.planner.select import safety_cost
 from socialwm.wm.data import Windows
 

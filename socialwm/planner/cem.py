@@ -18,42 +18,12 @@ config's seed and torch's global RNG (which the episode runner seeds once per ep
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from typing import Callable
 
 import torch
 
-from socialwm.schema import check_bounds
+from socialwm.planner.config import CEMConfig
 from socialwm.wm.model import DEFAULT_ACTION_HIGH, DEFAULT_ACTION_LOW, ActionNormalizer
-
-
-@dataclass(frozen=True)
-class CEMConfig:
-    """Cross-entropy method (LeWM's planner; its paper scale: 300 samples, 30 iterations, 30 elites).
-
-    samples: chunks drawn per iteration; iterations: refits per planning step; elites: cheapest
-    samples the Gaussian is refitted to; init_std / min_std: initial and floor standard deviation
-    per step and axis in normalised action units ([-1, 1] spans an axis's bounds); momentum: weight
-    of the previous mean / std in each refit (0 = plain CEM); warm_start: start each step from the
-    previous plan shifted by one step (else from 0); seed: of the proposer's generator.
-    """
-
-    samples: int = field(default=300, metadata={"min": 2, "max": 1_000_000})
-    iterations: int = field(default=30, metadata={"min": 1, "max": 10_000})
-    elites: int = field(default=30, metadata={"min": 1, "max": 1_000_000})
-    init_std: float = field(default=1.0, metadata={"min": 1e-6, "max": 10.0})
-    min_std: float = field(default=0.05, metadata={"min": 0.0, "max": 10.0})
-    momentum: float = field(default=0.0, metadata={"min": 0.0, "max": 0.99})
-    warm_start: bool = True
-    seed: int = field(default=0, metadata={"min": 0})
-
-    def __post_init__(self):
-        check_bounds(self)
-        if self.elites > self.samples:
-            raise ValueError(f"CEMConfig.elites={self.elites}: must be <= samples={self.samples}")
-        if self.min_std > self.init_std:
-            raise ValueError(f"CEMConfig.min_std={self.min_std}: must be <= init_std={self.init_std}")
-
 
 ScoreFn = Callable[[torch.Tensor], torch.Tensor]
 

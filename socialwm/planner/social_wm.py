@@ -177,7 +177,8 @@ def build_social_wm(sim_cfg, encoder_cfg, wm_path: str, cvae_path: str, planner_
         chunks = CVAEProposer(load_cvae(cvae_path, map_location=device), wm.cfg.history_len,
                               planner_cfg.proposal_temperature, planner_cfg.proposal_include_mean)
     elif proposer == "cem":
-        from socialwm.planner.cem import CEMConfig, CEMProposer
+        from socialwm.planner.cem import CEMProposer
+        from socialwm.planner.config import CEMConfig
         chunks = CEMProposer.for_world_model(cem_cfg or CEMConfig(), wm)
     elif proposer == "diffusion":
         from socialwm.diffusion.model import DiffusionProposer, load_diffusion

@@ -1,6 +1,7 @@
-"""Typed, frozen configuration of the simulator. No file reading here: the lead's
-`socialwm/config.py` builds these from params.yaml and validates each field against the
-bounds in its `metadata` ("min", "max", "choices")."""
+"""Typed, frozen configuration of the simulator (the `sim` section) and of the data collection that
+drives it under the keep-out gate (stage 01, the `collect` section). No file reading here:
+`socialwm/config.py` builds these from params.yaml and validates each field against the bounds in
+its `metadata` ("min", "max", "choices")."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -99,6 +100,43 @@ class SimConfig:
     humans: HumanConfig = field(default_factory=HumanConfig)
     episode: EpisodeConfig = field(default_factory=EpisodeConfig)
     gate: GateConfig = field(default_factory=GateConfig)
+
+
+@dataclass(frozen=True)
+class CollectConfig:
+    """Stage 01 (socialwm.collect): episodes and scenes per split, shards, the behaviour policy's chunk
+    intents (p_*, normalised), chunk lengths and action noise; calibration_episodes: eval-mode episodes
+    for the A* / stand-still collision rates."""
+
+    train_episodes: int = field(default=1200, metadata={"min": 1})
+    val_episodes: int = field(default=150, metadata={"min": 1})
+    train_scenes: int = field(default=40, metadata={"min": 1})
+    val_scenes: int = field(default=10, metadata={"min": 1})
+    max_steps: int = field(default=45, metadata={"min": 2, "max": 500})
+    episodes_per_shard: int = field(default=50, metadata={"min": 1})
+    workers: int = field(default=0, metadata={"min": 0})  # 0 = one per CPU core
+    jpeg_quality: int = field(default=95, metadata={"min": 50, "max": 100})
+    seed: int = field(default=0, metadata={"min": 0})
+    # behaviour policy: chunk intent probabilities (normalised), chunk length range, noise
+    p_proceed: float = field(default=0.45, metadata={"min": 0.0, "max": 1.0})
+    p_turn: float = field(default=0.1, metadata={"min": 0.0, "max": 1.0})
+    p_wait: float = field(default=0.2, metadata={"min": 0.0, "max": 1.0})
+    p_bypass: float = field(default=0.2, metadata={"min": 0.0, "max": 1.0})
+    p_toward_human: float = field(default=0.05, metadata={"min": 0.0, "max": 1.0})
+    chunk_min_steps: int = field(default=3, metadata={"min": 1})
+    chunk_max_steps: int = field(default=10, metadata={"min": 1})
+    action_noise: float = field(default=0.15, metadata={"min": 0.0, "max": 1.0})  # fraction of each bound
+    calibration_episodes: int = field(default=80, metadata={"min": 0})
+
+    def __post_init__(self):
+        if self.chunk_max_steps < self.chunk_min_steps:
+            raise ValueError("chunk_max_steps must be >= chunk_min_steps")
+        if sum(self.chunk_probs) <= 0:
+            raise ValueError("at least one chunk probability (p_*) must be positive")
+
+    @property
+    def chunk_probs(self) -> tuple[float, ...]:
+        return (self.p_proceed, self.p_turn, self.p_wait, self.p_bypass, self.p_toward_human)
 
 
 def max_humans(cfg: SimConfig) -> int:

@@ -1,0 +1,98 @@
+"""Typed configs of the planner (paper section 3.6): propose-imagine-evaluate-select with the CVAE's
+candidates (`PlannerConfig`, the `planner` section) and the cross-entropy method, the MPC proposer of
+the planners ablation (`CEMConfig`, `ablations.cem`).
+
+Bounds live in ``field(metadata=...)`` and are validated by the params loader and ``__post_init__``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Optional
+
+from socialwm.schema import check_bounds
+
+TAU_RULES = ("youden", "free_quantile", "blocked_recall")
+POSITION_DISTANCES = ("euclidean", "geodesic")
+POSITION_GOALS = ("final_position", "position_subgoal")
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Propose-imagine-evaluate-select.
+
+    candidates: K action chunks proposed per step (H = the world model's horizon_len);
+    tau: admissibility threshold on c_safe (mean ID residual over the chunk, normalised action
+    units), null = calibrated on validation chunks by `tau_rule`: 'youden' maximises TPR - FPR of
+    c_safe for "the recorded chunk holds a blocked step" against "it does not"; 'free_quantile'
+    takes the `tau_free_quantile` quantile of c_safe over fully free chunks (that share of
+    realizable chunks stays admissible); 'blocked_recall' takes the highest threshold that rejects at
+    least `tau_blocked_recall` of the blocked chunks (missing a block costs more than a needless
+    rejection). calibration_chunks: validation chunks scored (0 = all).
+    safety_metric: the per-transition residual inside c_safe: 'xy' (the paper's ||a - I(.)||_xy) or
+    'xy_whitened' (each axis divided by the ID head's predicted standard deviation).
+    fallback when no candidate is admissible: 'wait' (no translation, no turn: the robot yields)
+    or 'min_residual' (execute the candidate with the smallest c_safe).
+    proposal_temperature: the CVAE prior is sampled as N(0, temperature^2 I): above 1 widens the
+    candidates beyond the behaviour data's most likely continuation (the paper does not say; 1 =
+    plain prior); proposal_include_mean: candidate 0 is the prior's mode (the likeliest chunk).
+    jpeg_roundtrip: JPEG-compress each observation at the collection's quality before encoding,
+    so that the encoder sees what it saw when the cache was built.
+    position_distance: the distance inside the position goals' cost (eq. 9): 'euclidean' (the
+    paper's ||x - p_g||) or 'geodesic' (shortest-path distance on the scene's occupancy map, the
+    map A* and ORCA plan on; it knows walls, not humans).
+
+    A field whose metadata names `goals` only affects those goal settings: it is left out of the
+    identity of the other settings' evaluation runs (`socialwm.eval.runner.run_hash`).
+    """
+
+    candidates: int = field(default=8, metadata={"min": 1, "max": 4096})
+    tau: Optional[float] = field(default=None, metadata={"min": 0.0})
+    tau_rule: str = field(default="youden", metadata={"choices": list(TAU_RULES)})
+    tau_free_quantile: float = field(default=0.9, metadata={"min": 0.5, "max": 1.0})
+    tau_blocked_recall: float = field(default=0.9, metadata={"min": 0.5, "max": 1.0})
+    calibration_chunks: int = field(default=4000, metadata={"min": 0})
+    safety_metric: str = field(default="xy", metadata={"choices": ["xy", "xy_whitened"]})
+    fallback: str = field(default="wait", metadata={"choices": ["wait", "min_residual"]})
+    proposal_temperature: float = field(default=1.0, metadata={"min": 0.0, "max": 10.0})
+    proposal_include_mean: bool = True
+    jpeg_roundtrip: bool = True
+    position_distance: str = field(default="euclidean", metadata={"choices": list(POSITION_DISTANCES),
+                                                                  "goals": POSITION_GOALS})
+    num_threads: int = field(default=1, metadata={"min": 0, "max": 256})
+    device: str = field(default="cpu", metadata={"choices": ["auto", "cpu", "cuda"]})
+
+    def proposals(self) -> str:
+        """The CVAE candidates in words, for the reports: 'K=8 CVAE chunks (prior temperature 2, ...)'."""
+        return (f"K={self.candidates} CVAE chunks (prior temperature {self.proposal_temperature:g}"
+                + (", the paper samples the plain prior)" if self.proposal_temperature != 1 else ")"))
+
+    def __post_init__(self):
+        check_bounds(self)
+
+
+@dataclass(frozen=True)
+class CEMConfig:
+    """Cross-entropy method (LeWM's planner; its paper scale: 300 samples, 30 iterations, 30 elites).
+
+    samples: chunks drawn per iteration; iterations: refits per planning step; elites: cheapest
+    samples the Gaussian is refitted to; init_std / min_std: initial and floor standard deviation
+    per step and axis in normalised action units ([-1, 1] spans an axis's bounds); momentum: weight
+    of the previous mean / std in each refit (0 = plain CEM); warm_start: start each step from the
+    previous plan shifted by one step (else from 0); seed: of the proposer's generator.
+    """
+
+    samples: int = field(default=300, metadata={"min": 2, "max": 1_000_000})
+    iterations: int = field(default=30, metadata={"min": 1, "max": 10_000})
+    elites: int = field(default=30, metadata={"min": 1, "max": 1_000_000})
+    init_std: float = field(default=1.0, metadata={"min": 1e-6, "max": 10.0})
+    min_std: float = field(default=0.05, metadata={"min": 0.0, "max": 10.0})
+    momentum: float = field(default=0.0, metadata={"min": 0.0, "max": 0.99})
+    warm_start: bool = True
+    seed: int = field(default=0, metadata={"min": 0})
+
+    def __post_init__(self):
+        check_bounds(self)
+        if self.elites > self.samples:
+            raise ValueError(f"CEMConfig.elites={self.elites}: must be <= samples={self.samples}")
+        if self.min_std > self.init_std:
+            raise ValueError(f"CEMConfig.min_std={self.min_std}: must be <= init_std={self.init_std}")
