@@ -24,7 +24,7 @@ import re
 from socialwm import io
 from socialwm.config import to_dict
 from socialwm.errors import ArtifactError
-from socialwm.eval.config import ABLATIONS, AblationsConfig
+from socialwm.eval.config import ABLATIONS, AblationsConfig  # noqa: F401  (ABLATIONS: stage 07 reads it here)
 
 GOAL_ROWS = {"final_image": "Final Image", "image_subgoal": "Image Subgoal", "final_position": "Final Position",
              "position_subgoal": "Position Subgoal"}
@@ -139,7 +139,7 @@ def closed_loop_rows(run, cfg: AblationsConfig, name: str) -> tuple[dict, dict]:
 
 
 def latent_rows(run, cfg: AblationsConfig) -> tuple[dict, dict]:
-    from socialwm.latent import run_latent_ablation
+    from socialwm.latent.ablation import run_latent_ablation
 
     lat = run.params["latent_ablation"]
     out = run.out_dir / "latent"

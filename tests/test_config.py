@@ -1,4 +1,6 @@
 """params.yaml is validated on load: typos and out-of-range values stop with the key's name."""
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -76,3 +78,12 @@ def test_stamp_changes_only_for_the_edited_section(tmp_path):
     edited = _write(tmp_path, lambda r: r["encode_cache"].__setitem__("num_threads", 1))
     assert write_stamps(edited, "test", stamps) == ["encode_cache"]
     assert '"num_threads": 1' in stamp_text(edited, "test", "encode_cache")
+
+
+def test_loading_params_imports_no_torch():
+    """Parsing params.yaml (every profile) stays light: no section's config module pulls in torch."""
+    code = ("import sys\nfrom socialwm.config import PROFILES, load_params\n"
+            "for p in PROFILES:\n    load_params('params.yaml', p)\n"
+            "print(sorted(m for m in ('torch', 'torchvision', 'cv2') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"

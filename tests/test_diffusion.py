@@ -12,8 +12,9 @@ import torch
 
 from socialwm.cvae.config import CVAEConfig
 from socialwm.cvae.model import CVAE
-from socialwm.diffusion import DiffusionConfig, DiffusionPolicy, DiffusionProposer, TrainDiffusionConfig, load_diffusion
-from socialwm.diffusion.model import ConditionalUNet1D, ddim_timesteps
+from socialwm.diffusion.config import DiffusionConfig, TrainDiffusionConfig
+from socialwm.diffusion.model import (ConditionalUNet1D, DiffusionPolicy, DiffusionProposer, ddim_timesteps,
+                                     load_diffusion)
 from socialwm.diffusion.train import train_diffusion
 from socialwm.wm.config import WorldModelConfig
 from socialwm.wm.model import WorldModel

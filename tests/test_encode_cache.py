@@ -10,7 +10,8 @@ import pytest
 import torch
 
 from socialwm.encode_cache import EncodeCacheError, build_cache, decode_jpeg_rgb, load_cache
-from socialwm.encoders import EncodeCacheConfig, EncoderConfig, make_encoder
+from socialwm.encoders.config import EncodeCacheConfig, EncoderConfig
+from socialwm.encoders.registry import make_encoder
 
 ENC = EncoderConfig(name="efficientnet_lite0", tokens=4, image_size=64, device="cpu")
 CACHE = EncodeCacheConfig(batch_size=3, num_threads=1, decode_workers=2)

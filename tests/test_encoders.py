@@ -9,9 +9,10 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from socialwm.encoders import (DinoV2ViTS14Encoder, EfficientNetLite0Encoder, EncoderConfig,
-                               MissingCheckpointError, make_encoder)
-from socialwm.encoders.config import EncodeCacheConfig
+from socialwm.encoders.config import EncodeCacheConfig, EncoderConfig
+from socialwm.encoders.dinov2 import DinoV2ViTS14Encoder, MissingCheckpointError
+from socialwm.encoders.efficientnet_lite import EfficientNetLite0Encoder
+from socialwm.encoders.registry import make_encoder
 
 MILITARY_UNIFORM = 652  # ImageNet-1k class of the Grace Hopper portrait
 

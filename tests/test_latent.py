@@ -17,7 +17,8 @@ import pytest
 import torch
 
 from socialwm.encoders.config import EncoderConfig
-from socialwm.latent import LatentAblationConfig, run_latent_ablation
+from socialwm.latent.ablation import run_latent_ablation
+from socialwm.latent.config import LatentAblationConfig
 from socialwm.latent.lewm import LeWM, load_lewm, train_lewm
 from socialwm.latent.probe import (cosine_cost, fit_ridge_cv, goal_ranking, r2_score, relative_motion,
                                    wrap_angle, _Ridge)

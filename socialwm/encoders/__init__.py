@@ -1,41 +1,5 @@
 """Frozen pretrained visual encoders: frames (B,H,W,3) uint8 -> tokens (B, M, C).
 
-``make_encoder(EncoderConfig) -> FrozenEncoder`` is the one way to build one.
+Modules: config (typed params, imports no torch), base (FrozenEncoder), efficientnet_lite and dinov2
+(the two encoders), registry (``make_encoder(EncoderConfig) -> FrozenEncoder``, the one way to build one).
 """
-from __future__ import annotations
-
-import torch
-
-from .base import FrozenEncoder, file_sha256
-from .config import EncodeCacheConfig, EncoderConfig
-from .dinov2 import DinoV2ViTS14Encoder, MissingCheckpointError
-from .efficientnet_lite import EfficientNetLite0Encoder
-
-ENCODERS = {
-    "efficientnet_lite0": lambda cfg: EfficientNetLite0Encoder(tokens=cfg.tokens, image_size=cfg.image_size),
-    "dinov2_vits14": lambda cfg: DinoV2ViTS14Encoder(tokens=cfg.tokens, image_size=cfg.image_size,
-                                                     checkpoint=cfg.dinov2_checkpoint),
-}
-
-
-def resolve_device(device: str) -> torch.device:
-    """'auto' -> cuda when available else cpu; 'cuda' without a GPU is an error."""
-    if device == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if device == "cuda" and not torch.cuda.is_available():
-        raise RuntimeError("encoder.device: cuda requested but torch sees no CUDA device; use auto or cpu")
-    return torch.device(device)
-
-
-def make_encoder(cfg: EncoderConfig, device: str | torch.device | None = None) -> FrozenEncoder:
-    """Build the frozen encoder named by cfg on cfg.device (or the given device)."""
-    if cfg.name not in ENCODERS:
-        raise ValueError(f"encoder.name={cfg.name!r}: must be one of {sorted(ENCODERS)}")
-    enc = ENCODERS[cfg.name](cfg)
-    dev = resolve_device(cfg.device) if device is None else torch.device(device)
-    return enc.to(dev)
-
-
-__all__ = ["FrozenEncoder", "EncoderConfig", "EncodeCacheConfig", "make_encoder", "resolve_device",
-           "EfficientNetLite0Encoder", "DinoV2ViTS14Encoder", "MissingCheckpointError", "ENCODERS",
-           "file_sha256"]

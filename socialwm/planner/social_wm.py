@@ -165,7 +165,7 @@ def build_social_wm(sim_cfg, encoder_cfg, wm_path: str, cvae_path: str, planner_
 
     proposer: 'cvae' (the default: the stage-04 CVAE), 'cem' (LeWM-style MPC with `cem_cfg`) or
     'diffusion' (the Diffusion Policy checkpoint at `diffusion_path`): the planners ablation."""
-    from socialwm.encoders import make_encoder
+    from socialwm.encoders.registry import make_encoder
     from socialwm.wm.model import load_world_model
 
     device = planner_cfg.device

@@ -1,6 +1,6 @@
 """Safety-aware latent world model with realizable inverse dynamics (paper section 3.3-3.4).
 
-    from socialwm.wm import load_world_model
+    from socialwm.wm.model import load_world_model
     wm = load_world_model("artifacts/default/train_wm/social_wm/model.pt")
     z = wm.encode(tokens)                          # (B, T, M_c, C) frozen tokens -> (B, T, M, D)
     z_future = wm.rollout(z_ctx, a_ctx, a_future)  # (B, Tc, M, D), (B, Tc-1, 3), (B, H, 3) -> (B, H, M, D)
@@ -9,7 +9,3 @@
 Modules: config (typed params), model (projector, predictor, ID head, WorldModel), sigreg,
 data (windows from the caches), train (stage 03 training), diagnostic (Table "residual").
 """
-from socialwm.wm.config import TrainWMConfig, WorldModelConfig
-from socialwm.wm.model import WorldModel, load_world_model
-
-__all__ = ["WorldModel", "WorldModelConfig", "TrainWMConfig", "load_world_model"]
