@@ -2,6 +2,8 @@
 # these base values: `test` (tiny, for `make test`), `default` (what `make all` runs on a
 # 2-core CPU) and `paper` (the paper's scale and hyperparameters, for a GPU box).
 # Keys and ranges are validated on load: a typo stops the run with the key's name.
+# Each base value is its config dataclass's field default (tests/test_config.py keeps them equal);
+# a field not listed here takes that default.
 
 sim:                       # the 2D crowd simulator (docs/simulator.md)
   family: home             # home (stands for Social-HM3D) | transfer (stands for Social-MP3D)

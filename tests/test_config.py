@@ -6,8 +6,9 @@ from pathlib import Path
 import pytest
 import yaml
 
-from socialwm.config import ParamsError, load_params
+from socialwm.config import ParamsError, build, load_params, to_dict
 from socialwm.pipeline import stamp_text, write_stamps
+from socialwm.sections import section_types
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -87,3 +88,18 @@ def test_loading_params_imports_no_torch():
             "print(sorted(m for m in ('torch', 'torchvision', 'cv2') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
+
+
+def test_params_yaml_base_values_are_the_dataclass_defaults():
+    """One default per field: every base value in params.yaml equals its dataclass field's default."""
+    raw = yaml.safe_load((ROOT / "params.yaml").read_text())
+    raw.pop("profiles")
+
+    def differences(yaml_value, default, where):
+        if isinstance(yaml_value, dict):
+            return [d for key in yaml_value for d in differences(yaml_value[key], default[key], f"{where}.{key}")]
+        return [] if yaml_value == default else [f"{where}: params.yaml {yaml_value!r}, dataclass {default!r}"]
+
+    problems = [d for name, cls in section_types().items()
+                for d in differences(to_dict(build(cls, raw.get(name), name)), to_dict(cls()), name)]
+    assert not problems, "\n".join(problems)

@@ -154,7 +154,7 @@ def test_dinov2_loads_official_layout_strictly(tmp_path):
 def test_dinov2_missing_checkpoint_says_where_to_put_it(tmp_path):
     where = tmp_path / "checkpoints" / "dinov2_vits14_pretrain.pth"
     with pytest.raises(MissingCheckpointError) as err:
-        make_encoder(EncoderConfig(name="dinov2_vits14", dinov2_checkpoint=str(where)))
+        make_encoder(EncoderConfig(name="dinov2_vits14", image_size=224, dinov2_checkpoint=str(where)))
     assert str(where) in str(err.value) and "official DINOv2 release" in str(err.value)
 
 

@@ -29,7 +29,7 @@ class EncoderConfig:
 
     name: str = field(default="efficientnet_lite0", metadata={"choices": list(ENCODER_NAMES)})
     tokens: int = field(default=16, metadata={"min": 1, "max": 1024})
-    image_size: int = field(default=224, metadata={"min": 28, "max": 1024})
+    image_size: int = field(default=128, metadata={"min": 28, "max": 1024})
     variant: str = field(default="patch", metadata={"choices": ["patch", "global"]})
     dinov2_checkpoint: str = "checkpoints/dinov2_vits14_pretrain.pth"
     device: str = field(default="auto", metadata={"choices": ["auto", "cpu", "cuda"]})

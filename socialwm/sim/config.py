@@ -108,8 +108,8 @@ class CollectConfig:
     intents (p_*, normalised), chunk lengths and action noise; calibration_episodes: eval-mode episodes
     for the A* / stand-still collision rates."""
 
-    train_episodes: int = field(default=1200, metadata={"min": 1})
-    val_episodes: int = field(default=150, metadata={"min": 1})
+    train_episodes: int = field(default=1500, metadata={"min": 1})
+    val_episodes: int = field(default=200, metadata={"min": 1})
     train_scenes: int = field(default=40, metadata={"min": 1})
     val_scenes: int = field(default=10, metadata={"min": 1})
     max_steps: int = field(default=45, metadata={"min": 2, "max": 500})
@@ -126,7 +126,7 @@ class CollectConfig:
     chunk_min_steps: int = field(default=3, metadata={"min": 1})
     chunk_max_steps: int = field(default=10, metadata={"min": 1})
     action_noise: float = field(default=0.15, metadata={"min": 0.0, "max": 1.0})  # fraction of each bound
-    calibration_episodes: int = field(default=80, metadata={"min": 0})
+    calibration_episodes: int = field(default=100, metadata={"min": 0})
 
     def __post_init__(self):
         if self.chunk_max_steps < self.chunk_min_steps:
