@@ -145,8 +145,7 @@ def latent_rows(run, cfg: AblationsConfig) -> tuple[dict, dict]:
     out = run.out_dir / "latent"
     r = run.params["sim"].robot
     rows = run_latent_ablation(run.artifact("collect"), run.artifact("encode_cache"), out, lat, run.params["encoder"],
-                               action_low=(r.fwd_min_m, -r.lat_max_m, -r.yaw_max_rad),
-                               action_high=(r.fwd_max_m, r.lat_max_m, r.yaw_max_rad))
+                               action_low=r.action_low, action_high=r.action_high)
     done = io.read_json(out / "meta.json", "latent ablation meta") if (out / "meta.json").is_file() else {}
     notes = [f"Pose probe: {'kernel (RBF)' if lat.probe_kernel == 'rbf' else 'linear'} ridge regression on "
              f"[z_i, z_j] ({lat.pair_features}), fit on train-split frame pairs, scored on val-split pairs (other "

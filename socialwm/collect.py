@@ -58,8 +58,7 @@ class BehaviourPolicy:
         self.follower = RouteFollower(robot_cfg)
         probs = np.asarray(cfg.chunk_probs, dtype=float)
         self.probs = probs / probs.sum()
-        self.low = np.array([robot_cfg.fwd_min_m, -robot_cfg.lat_max_m, -robot_cfg.yaw_max_rad])
-        self.high = np.array([robot_cfg.fwd_max_m, robot_cfg.lat_max_m, robot_cfg.yaw_max_rad])
+        self.low, self.high = np.array(robot_cfg.action_low), np.array(robot_cfg.action_high)
         self.mode, self.left, self.param = "proceed", 0, 0.0
 
     def reset(self):

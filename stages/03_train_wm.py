@@ -23,10 +23,8 @@ from socialwm.wm.train import resolve_device, train_world_models  # noqa: E402
 
 with pipeline.stage("train_wm") as run:
     wm_cfg, cfg, robot = run.params["world_model"], run.params["train_wm"], run.params["sim"].robot
-    low = (robot.fwd_min_m, -robot.lat_max_m, -robot.yaw_max_rad)
-    high = (robot.fwd_max_m, robot.lat_max_m, robot.yaw_max_rad)
     collect_dir, cache_dir = run.artifact("collect"), run.artifact("encode_cache")
-    results = train_world_models(collect_dir, cache_dir, run.out_dir, wm_cfg, cfg, low, high)
+    results = train_world_models(collect_dir, cache_dir, run.out_dir, wm_cfg, cfg, robot.action_low, robot.action_high)
     if dist.is_initialized() and dist.get_rank() != 0:
         raise SystemExit(0)
     incomplete = [name for name, r in results.items() if not r["complete"]]

@@ -21,7 +21,7 @@ with pipeline.stage("train_cvae") as run:
     train_log.setLevel(logging.INFO)
     train_log.handlers[:], train_log.propagate = run.log.handlers, False
     cvae_cfg, cfg, robot = run.params["cvae"], run.params["train_cvae"], run.params["sim"].robot
-    bounds = ((robot.fwd_min_m, -robot.lat_max_m, -robot.yaw_max_rad), (robot.fwd_max_m, robot.lat_max_m, robot.yaw_max_rad))
+    bounds = (robot.action_low, robot.action_high)
     wm_path = run.artifact("train_wm", "social_wm", "model.pt")
     result = train_cvae(run.artifact("collect"), run.artifact("encode_cache"), wm_path, run.out_dir, cvae_cfg, cfg, bounds)
     if not result["complete"]:

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 import torch
 
+from socialwm.sim.config import RobotConfig
 from socialwm.wm.config import TrainWMConfig, WorldModelConfig
 from socialwm.wm.data import Windows, open_split
 from socialwm.wm.diagnostic import auroc, run_diagnostic
@@ -22,7 +23,7 @@ from socialwm.wm.model import WorldModel, load_world_model
 from socialwm.wm.sigreg import SIGReg
 from socialwm.wm.train import gaussian_nll, train_world_models
 
-LOW, HIGH = np.array([-0.1, -0.1, -0.35]), np.array([0.25, 0.1, 0.35])
+LOW, HIGH = np.array(RobotConfig().action_low), np.array(RobotConfig().action_high)   # the default robot's
 
 
 def _episode(rng, frames, n_humans, gate_m):

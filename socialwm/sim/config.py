@@ -41,6 +41,16 @@ class RobotConfig:
     step_s: float = _f(0.25, 0.01, 2.0)
     physics_substeps: int = _f(4, 1, 64)
 
+    @property
+    def action_low(self) -> tuple[float, float, float]:
+        """Lower command bounds (fwd, lat [m], yaw [rad]): what the env clips to, the models normalise by."""
+        return (self.fwd_min_m, -self.lat_max_m, -self.yaw_max_rad)
+
+    @property
+    def action_high(self) -> tuple[float, float, float]:
+        """Upper command bounds (fwd, lat [m], yaw [rad])."""
+        return (self.fwd_max_m, self.lat_max_m, self.yaw_max_rad)
+
 
 @dataclass(frozen=True)
 class HumanConfig:

@@ -165,10 +165,8 @@ class SocialNavCore:
 
     def step(self, action) -> tuple[dict, float, bool, bool]:
         cfg, rc = self.cfg, self.cfg.robot
-        a0, a1, a2 = np.asarray(action, np.float64).reshape(3).tolist()
-        a0 = min(max(a0, rc.fwd_min_m), rc.fwd_max_m)
-        a1 = min(max(a1, -rc.lat_max_m), rc.lat_max_m)
-        a2 = min(max(a2, -rc.yaw_max_rad), rc.yaw_max_rad)
+        a0, a1, a2 = (min(max(a, lo), hi) for a, lo, hi in
+                      zip(np.asarray(action, np.float64).reshape(3).tolist(), rc.action_low, rc.action_high))
         physics = self.physics
         x0, y0, th0 = physics.pose.tolist()
         self.humans = self.crowd.step((x0, y0), self.robot_vel)
@@ -264,9 +262,8 @@ class SocialNavEnv(gym.Env):
                                dtype=np.float32),
             "goal": spaces.Box(-XY_LIMIT_M, XY_LIMIT_M, (2,), np.float32),
         })
-        self.action_space = spaces.Box(
-            np.array([rc.fwd_min_m, -rc.lat_max_m, -rc.yaw_max_rad], np.float32),
-            np.array([rc.fwd_max_m, rc.lat_max_m, rc.yaw_max_rad], np.float32), dtype=np.float32)
+        self.action_space = spaces.Box(np.array(rc.action_low, np.float32), np.array(rc.action_high, np.float32),
+                                       dtype=np.float32)
         self._renderer = None
         self._depth = np.zeros((cam.height, cam.width), np.float32)
         self._trail = []

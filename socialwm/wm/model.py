@@ -30,11 +30,12 @@ import torch.nn.functional as F
 from torch import nn
 
 from socialwm.checkpoints import load_checkpoint, save_checkpoint
+from socialwm.sim.config import RobotConfig
 from socialwm.wm.config import WorldModelConfig
 
 CHECKPOINT_FORMAT = 1
-DEFAULT_ACTION_LOW = (-0.1, -0.1, -0.35)   # fwd [m], lat [m], yaw [rad]
-DEFAULT_ACTION_HIGH = (0.25, 0.1, 0.35)
+# the default robot's command bounds (fwd, lat [m], yaw [rad]), for models built without a robot config
+DEFAULT_ACTION_LOW, DEFAULT_ACTION_HIGH = RobotConfig().action_low, RobotConfig().action_high
 LOG_VAR_MIN, LOG_VAR_MAX = -9.0, 4.0        # ID head's log-variance range (normalised units)
 
 
