@@ -21,7 +21,7 @@ STAGE_SECTIONS: dict[str, tuple[str, ...]] = {
 
 
 def section_types() -> dict[str, type]:
-    """Section name -> dataclass. Imported lazily so `socialwm.config` stays light."""
+    """Section name -> dataclass; each lives in a package's config.py, none of which imports torch."""
     from socialwm.cvae.config import CVAEConfig, TrainCVAEConfig
     from socialwm.diffusion.config import DiffusionConfig, TrainDiffusionConfig
     from socialwm.encoders.config import EncodeCacheConfig, EncoderConfig
