@@ -25,12 +25,11 @@ from tqdm import tqdm
 
 from socialwm import io
 from socialwm.collect import decode_jpeg_rgb  # noqa: F401  (the shard format is collect's)
-from socialwm.errors import ArtifactError
-
 from socialwm.encoders.base import FrozenEncoder
 from socialwm.encoders.config import EncodeCacheConfig, EncoderConfig
 from socialwm.encoders.dinov2 import DinoV2ViTS14Encoder, MissingCheckpointError
 from socialwm.encoders.registry import make_encoder, resolve_device
+from socialwm.errors import ArtifactError
 
 log = logging.getLogger(__name__)
 

@@ -59,8 +59,8 @@ def test_a_rerun_keeps_current_logs_and_replays_changed_ones(episodes, tmp_path)
 def test_a_position_only_planner_knob_leaves_the_image_goal_runs_alone():
     import dataclasses
 
-    from socialwm.planner.config import PlannerConfig
     from socialwm.eval.runner import run_hash
+    from socialwm.planner.config import PlannerConfig
 
     sim = load_params("params.yaml", "test")["sim"]
     a, b = PlannerConfig(), PlannerConfig(position_distance="geodesic")

@@ -165,8 +165,8 @@ def test_tau_calibration_reads_only_the_fields_of_its_cache_key(monkeypatch, tau
     # read beyond them would let a changed setting reuse a stale tau
     import dataclasses
 
-    from socialwm.planner.config import PlannerConfig
     from socialwm.planner import calibrate
+    from socialwm.planner.config import PlannerConfig
 
     rng = np.random.default_rng(0)
     scores = np.r_[rng.normal(0.3, 0.1, 300), rng.normal(0.7, 0.1, 100)]
