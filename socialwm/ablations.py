@@ -20,43 +20,20 @@ Layout (docs/artifacts.md):
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from socialwm import io
 from socialwm.config import to_dict
-from socialwm.schema import check_bounds
 from socialwm.errors import ArtifactError
-from socialwm.eval.goals import GOALS, SETTINGS
-from socialwm.planner.cem import CEMConfig
+from socialwm.eval.config import ABLATIONS, AblationsConfig  # noqa: F401  (ABLATIONS: stage 07 reads it here)
+from socialwm.eval.goals import SETTINGS
 
 if TYPE_CHECKING:
     from socialwm.diffusion.config import DiffusionConfig, TrainDiffusionConfig
     from socialwm.eval.experiment import EvalSetup
     from socialwm.latent.config import LatentAblationConfig
-
-ABLATIONS = ("goals", "planners", "realizable_id", "latent")
 CLOSED_LOOP = ("planners", "realizable_id")
-
-
-@dataclass(frozen=True)
-class AblationsConfig:
-    """Stage 07. run: which ablations (in order; `latent` needs no closed loop); goal: the goal setting
-    of the planners and realizable_id ablations (the paper: image_subgoal); episodes: the first N of
-    the main evaluation's home test episodes of that goal (0 = all it plays: `eval.episodes`, or
-    `eval.image_episodes` for an image goal); cem: the MPC planner (LeWM's CEM)."""
-
-    run: list[str] = field(default_factory=lambda: list(ABLATIONS))
-    goal: str = field(default="image_subgoal", metadata={"choices": list(GOALS)})
-    episodes: int = field(default=0, metadata={"min": 0})
-    cem: CEMConfig = field(default_factory=CEMConfig)
-
-    def __post_init__(self):
-        check_bounds(self)
-        unknown = [name for name in self.run if name not in ABLATIONS]
-        if unknown:
-            raise ValueError(f"run: unknown ablation(s) {unknown}; choose from {list(ABLATIONS)}")
 
 
 def slug(row: str) -> str:
@@ -137,8 +114,8 @@ def realizable_id_specs(setup: EvalSetup, cfg: AblationsConfig, tau: float) -> d
 def closed_loop_rows(name: str, cfg: AblationsConfig, setup: EvalSetup, tau: float, out_dir: Path,
                      diffusion: tuple[DiffusionConfig, TrainDiffusionConfig]) -> tuple[dict, dict]:
     """The planners or realizable_id rows, played on the main evaluation's episodes of `cfg.goal`."""
-    from socialwm.eval.experiment import episodes_for, thresholds
     from socialwm.eval.episodes import eval_sim_config
+    from socialwm.eval.experiment import episodes_for, thresholds
     from socialwm.eval.runner import evaluate
 
     ev, sim, planner = setup.eval, setup.sim, setup.planner
@@ -171,13 +148,12 @@ def closed_loop_rows(name: str, cfg: AblationsConfig, setup: EvalSetup, tau: flo
 
 
 def latent_rows(setup: EvalSetup, lat: LatentAblationConfig, out_dir: Path) -> tuple[dict, dict]:
-    from socialwm.latent import run_latent_ablation
+    from socialwm.latent.ablation import run_latent_ablation
 
     out = Path(out_dir) / "latent"
     r = setup.sim.robot
     rows = run_latent_ablation(setup.artifacts / "collect", setup.artifacts / "encode_cache", out, lat, setup.encoder,
-                               action_low=(r.fwd_min_m, -r.lat_max_m, -r.yaw_max_rad),
-                               action_high=(r.fwd_max_m, r.lat_max_m, r.yaw_max_rad))
+                               action_low=r.action_low, action_high=r.action_high)
     done = io.read_json(out / "meta.json", "latent ablation meta") if (out / "meta.json").is_file() else {}
     notes = [f"Pose probe: {'kernel (RBF)' if lat.probe_kernel == 'rbf' else 'linear'} ridge regression on "
              f"[z_i, z_j] ({lat.pair_features}), fit on train-split frame pairs, scored on val-split pairs (other "

@@ -17,7 +17,6 @@ import numpy as np
 
 from socialwm.errors import ArtifactError
 
-
 _UMASK = os.umask(0)
 os.umask(_UMASK)
 

@@ -3,10 +3,11 @@ H-step chunks inside the action bounds, warm-starts from its previous plan, and 
 Social-WM policy its k cheapest chunks."""
 import pytest
 import torch
-
-from socialwm.planner.cem import CEMConfig, CEMProposer
-from socialwm.wm.model import ActionNormalizer
 from test_wm import HIGH, LOW
+
+from socialwm.planner.cem import CEMProposer
+from socialwm.planner.config import CEMConfig
+from socialwm.wm.model import ActionNormalizer
 
 H = 4
 CFG = CEMConfig(samples=128, iterations=12, elites=16, init_std=1.0, min_std=0.01, seed=0)

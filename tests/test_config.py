@@ -1,11 +1,14 @@
 """params.yaml is validated on load: typos and out-of-range values stop with the key's name."""
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 import yaml
 
-from socialwm.config import ParamsError, load_params
+from socialwm.config import ParamsError, build, load_params, to_dict
 from socialwm.pipeline import stamp_text, write_stamps
+from socialwm.sections import section_types
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -76,3 +79,27 @@ def test_stamp_changes_only_for_the_edited_section(tmp_path):
     edited = _write(tmp_path, lambda r: r["encode_cache"].__setitem__("num_threads", 1))
     assert write_stamps(edited, "test", stamps) == ["encode_cache"]
     assert '"num_threads": 1' in stamp_text(edited, "test", "encode_cache")
+
+
+def test_loading_params_imports_no_torch():
+    """Parsing params.yaml (every profile) stays light: no section's config module pulls in torch."""
+    code = ("import sys\nfrom socialwm.config import PROFILES, load_params\n"
+            "for p in PROFILES:\n    load_params('params.yaml', p)\n"
+            "print(sorted(m for m in ('torch', 'torchvision', 'cv2') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
+
+
+def test_params_yaml_base_values_are_the_dataclass_defaults():
+    """One default per field: every base value in params.yaml equals its dataclass field's default."""
+    raw = yaml.safe_load((ROOT / "params.yaml").read_text())
+    raw.pop("profiles")
+
+    def differences(yaml_value, default, where):
+        if isinstance(yaml_value, dict):
+            return [d for key in yaml_value for d in differences(yaml_value[key], default[key], f"{where}.{key}")]
+        return [] if yaml_value == default else [f"{where}: params.yaml {yaml_value!r}, dataclass {default!r}"]
+
+    problems = [d for name, cls in section_types().items()
+                for d in differences(to_dict(build(cls, raw.get(name), name)), to_dict(cls()), name)]
+    assert not problems, "\n".join(problems)

@@ -8,16 +8,16 @@ from dataclasses import replace
 import numpy as np
 import pytest
 import torch
+from test_wm import HIGH, LOW, write_synthetic
 
 from socialwm.cvae.config import CVAEConfig, TrainCVAEConfig
 from socialwm.cvae.data import Contexts
 from socialwm.cvae.model import CVAE, load_cvae
-from socialwm.kinematics import integrate_chunk
 from socialwm.cvae.train import train_cvae
+from socialwm.kinematics import integrate_chunk
 from socialwm.wm.config import WorldModelConfig
 from socialwm.wm.data import open_split
 from socialwm.wm.model import WorldModel
-from test_wm import HIGH, LOW, write_synthetic
 
 WM = WorldModelConfig(tokens=4, dim=16, layers=1, heads=2, history_len=3, horizon_len=3, action_emb_dim=8,
                       id_hidden=16, id_token_dim=4)

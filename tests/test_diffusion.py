@@ -9,15 +9,21 @@ from dataclasses import replace
 
 import pytest
 import torch
+from test_wm import HIGH, LOW, write_synthetic
 
 from socialwm.cvae.config import CVAEConfig
 from socialwm.cvae.model import CVAE
-from socialwm.diffusion import DiffusionConfig, DiffusionPolicy, DiffusionProposer, TrainDiffusionConfig, load_diffusion
-from socialwm.diffusion.model import ConditionalUNet1D, ddim_timesteps
+from socialwm.diffusion.config import DiffusionConfig, TrainDiffusionConfig
+from socialwm.diffusion.model import (
+    ConditionalUNet1D,
+    DiffusionPolicy,
+    DiffusionProposer,
+    ddim_timesteps,
+    load_diffusion,
+)
 from socialwm.diffusion.train import train_diffusion
 from socialwm.wm.config import WorldModelConfig
 from socialwm.wm.model import WorldModel
-from test_wm import HIGH, LOW, write_synthetic
 
 WM = WorldModelConfig(tokens=4, dim=16, layers=1, heads=2, history_len=3, horizon_len=3, action_emb_dim=8,
                       id_hidden=16, id_token_dim=4)

@@ -9,9 +9,10 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from socialwm.encoders import (DinoV2ViTS14Encoder, EfficientNetLite0Encoder, EncoderConfig,
-                               MissingCheckpointError, make_encoder)
-from socialwm.encoders.config import EncodeCacheConfig
+from socialwm.encoders.config import EncodeCacheConfig, EncoderConfig
+from socialwm.encoders.dinov2 import DinoV2ViTS14Encoder, MissingCheckpointError
+from socialwm.encoders.efficientnet_lite import EfficientNetLite0Encoder
+from socialwm.encoders.registry import make_encoder
 
 MILITARY_UNIFORM = 652  # ImageNet-1k class of the Grace Hopper portrait
 
@@ -153,7 +154,7 @@ def test_dinov2_loads_official_layout_strictly(tmp_path):
 def test_dinov2_missing_checkpoint_says_where_to_put_it(tmp_path):
     where = tmp_path / "checkpoints" / "dinov2_vits14_pretrain.pth"
     with pytest.raises(MissingCheckpointError) as err:
-        make_encoder(EncoderConfig(name="dinov2_vits14", dinov2_checkpoint=str(where)))
+        make_encoder(EncoderConfig(name="dinov2_vits14", image_size=224, dinov2_checkpoint=str(where)))
     assert str(where) in str(err.value) and "official DINOv2 release" in str(err.value)
 
 

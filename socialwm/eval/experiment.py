@@ -24,7 +24,8 @@ from socialwm.eval.runner import MethodSpec, evaluate, file_digest
 
 if TYPE_CHECKING:
     from socialwm.encoders.config import EncoderConfig
-    from socialwm.eval.config import EvalConfig, PlannerConfig
+    from socialwm.eval.config import EvalConfig
+    from socialwm.planner.config import PlannerConfig
     from socialwm.sim.config import SimConfig
     from socialwm.wm.config import WorldModelConfig
 

@@ -27,7 +27,8 @@ from socialwm.cvae.model import CVAEProposer, load_cvae
 from socialwm.diffusion.model import DiffusionProposer, load_diffusion
 from socialwm.eval.goals import BY_NAME as GOAL_SETTINGS
 from socialwm.eval.policy import EpisodeContext
-from socialwm.planner.cem import CEMConfig, CEMProposer
+from socialwm.planner.cem import CEMProposer
+from socialwm.planner.config import CEMConfig
 from socialwm.planner.imagine import imagine_candidates
 from socialwm.planner.select import choose, image_cost, position_cost, safety_cost
 
@@ -173,7 +174,7 @@ def build_social_wm(sim_cfg, encoder_cfg, wm_path: str, cvae_path: str, planner_
 
     proposer: a name in PROPOSERS: 'cvae' (the default: the stage-04 CVAE), 'cem' (LeWM-style MPC with
     `cem_cfg`) or 'diffusion' (the Diffusion Policy checkpoint at `diffusion_path`): the planners ablation."""
-    from socialwm.encoders import make_encoder
+    from socialwm.encoders.registry import make_encoder
     from socialwm.wm.model import load_world_model
 
     if proposer not in PROPOSERS:

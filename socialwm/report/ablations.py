@@ -7,8 +7,14 @@ from __future__ import annotations
 from pathlib import Path
 
 from socialwm import io
-from socialwm.report.readme import (goal_table, latent_table, load_ablations, planners_table, read_optional,
-                                    realizable_table)
+from socialwm.report.readme import (
+    goal_table,
+    latent_table,
+    load_ablations,
+    planners_table,
+    read_optional,
+    realizable_table,
+)
 
 
 def write_ablations_report(report_dir, artifacts_root, differences: list[str]) -> Path:

@@ -11,7 +11,8 @@ string-pulled by line of sight, so their length is close to the true shortest pa
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field as _dc_field
+from dataclasses import dataclass
+from dataclasses import field as _dc_field
 
 import numpy as np
 import scipy.ndimage as ndi
