@@ -276,7 +276,6 @@ report:                    # stage 08: reports/<profile>/README.md
   figure_dpi: 90
   qualitative_examples: 2  # nominal vs realizable windows in the qualitative figure
   neighbour_pool_frames: 0 # val frames searched for the imagined latents' nearest neighbours (0 = all)
-  ci_bootstrap: 500
 
 profiles:
   test:
@@ -309,7 +308,7 @@ profiles:
                       tokens: 4, predictor_depth: 1, predictor_heads: 2, history_len: 2, epochs: 1, windows_per_epoch: 32,
                       batch_size: 16, sigreg_projections: 16, probe_train_pairs: 80, probe_val_pairs: 40, goals: 10,
                       goal_candidates: 6, cv_folds: 2, bootstrap: 50, dinov2_image_size: 28, progress: false}
-    report: {videos: 1, video_max_frames: 12, video_size_px: 160, figure_dpi: 50, qualitative_examples: 1, ci_bootstrap: 20}
+    report: {videos: 1, video_max_frames: 12, video_size_px: 160, figure_dpi: 50, qualitative_examples: 1}
   default:   # scaled down for 2 CPU cores and a 25-minute training budget
     world_model: {tokens: 16, dim: 64, layers: 3, heads: 4, history_len: 4, horizon_len: 4}
     # lambda_id_imagined > 0 (not in the paper): the ID head also learns on imagined transitions, which the planner scores

@@ -241,13 +241,6 @@ def test_auroc_with_ties_is_the_pairwise_probability_exactly():
     assert auroc(s, np.zeros(len(s), bool)) is None and auroc(s, np.ones(len(s), bool)) is None
 
 
-def test_auroc_with_ties_equals_sklearns():
-    sklearn_metrics = pytest.importorskip("sklearn.metrics")
-    for seed in range(5):
-        s, y = tied_scores(seed=seed)
-        assert auroc(s, y) == pytest.approx(float(sklearn_metrics.roc_auc_score(y, s)), abs=1e-12)
-
-
 def test_auroc_interval_resamples_whole_groups_reproducibly():
     s, y = tied_scores()
     groups = np.arange(len(s)) // 10

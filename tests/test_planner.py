@@ -150,6 +150,21 @@ def test_choose_rejects_unknown_fallback():
         choose(torch.tensor([1.0]), torch.tensor([0.0]), 0.5, fallback="panic")
 
 
+def test_youden_threshold_is_the_best_point_of_every_threshold_tried():
+    from socialwm.planner.calibrate import youden_threshold
+
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        scores = rng.integers(0, 12, 80) * 0.25                            # many ties
+        labels = rng.random(80) < 0.3
+        best_t, best_j = np.inf, 0.0                                       # brute force, highest t on ties
+        for t in np.unique(scores)[::-1]:
+            j = np.sum(scores[labels] >= t) / labels.sum() - np.sum(scores[~labels] >= t) / (~labels).sum()
+            if j > best_j:
+                best_t, best_j = t, j
+        assert youden_threshold(scores, labels) == best_t
+
+
 def test_tau_calibration_separates_blocked_from_free_chunks():
     from socialwm.planner.calibrate import pick_tau
 

@@ -47,11 +47,20 @@ def chunk_safety_costs(wm, val_shards, max_chunks: int = 0, batch_size: int = 25
     return np.concatenate(costs), np.concatenate(labels)
 
 
+def youden_threshold(scores: np.ndarray, labels: np.ndarray) -> float:
+    """The threshold t maximising TPR - FPR of "score >= t is blocked" over the distinct scores (the
+    highest such t on ties; inf when no threshold beats TPR - FPR = 0)."""
+    scores, labels = np.asarray(scores), np.asarray(labels, bool)
+    order = np.argsort(-scores, kind="mergesort")
+    s, y = scores[order], labels[order]
+    last = np.r_[np.flatnonzero(np.diff(s)), len(s) - 1]                   # last index of each distinct score
+    tpr, fpr = np.cumsum(y)[last] / y.sum(), np.cumsum(~y)[last] / (~y).sum()
+    return float(np.r_[np.inf, s[last]][np.argmax(np.r_[0.0, tpr - fpr])])
+
+
 def pick_tau(c_safe: np.ndarray, blocked: np.ndarray, rule: str = "youden", free_quantile: float = 0.9,
              blocked_recall: float = 0.9) -> dict:
     """tau and its operating point from chunk costs and labels (module docstring)."""
-    from sklearn.metrics import roc_curve
-
     from socialwm.metrics import auroc as auroc_of
 
     free = ~blocked
@@ -61,10 +70,8 @@ def pick_tau(c_safe: np.ndarray, blocked: np.ndarray, rule: str = "youden", free
     if rule == "free_quantile" or auroc is None:
         tau = float(np.quantile(c_safe[free], free_quantile))
     elif rule == "youden":
-        fpr, tpr, thr = roc_curve(blocked, c_safe)
-        best = int(np.argmax(tpr - fpr))
-        tau = float(thr[best]) if np.isfinite(thr[best]) else float(c_safe.max())
-        # roc_curve's thresholds are inclusive (score >= thr is "blocked"); admissible is c_safe < tau
+        tau = youden_threshold(c_safe, blocked)                # admissible is c_safe < tau
+        tau = tau if np.isfinite(tau) else float(c_safe.max())
     elif rule == "blocked_recall":
         scores = np.sort(c_safe[blocked])                      # rejected: c_safe >= tau
         need = int(np.ceil(blocked_recall * len(scores) - 1e-9))

@@ -18,8 +18,7 @@ class ReportConfig:
     width and height. figure_dpi: resolution of the README's PNG figures.
     qualitative_examples: held-out blocked windows in the nominal-vs-realizable figure (paper Fig.
     "qualitative"); neighbour_pool_frames: validation frames searched for the nearest neighbours
-    of the imagined latents (0 = every validation frame). ci_bootstrap: resamples (over episodes)
-    of the residual diagnostic's AUROC interval (0 = no interval).
+    of the imagined latents (0 = every validation frame).
     """
 
     videos: int = field(default=3, metadata={"min": 0, "max": 10})
@@ -29,7 +28,6 @@ class ReportConfig:
     figure_dpi: int = field(default=90, metadata={"min": 40, "max": 300})
     qualitative_examples: int = field(default=2, metadata={"min": 0, "max": 6})
     neighbour_pool_frames: int = field(default=0, metadata={"min": 0})
-    ci_bootstrap: int = field(default=500, metadata={"min": 0, "max": 100000})
 
     def __post_init__(self):
         check_bounds(self)
