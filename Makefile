@@ -143,7 +143,7 @@ ablation: $(EVAL_POS) $(EVAL_IMG)
 
 $(REPORT): stages/08_report.py $(wildcard socialwm/report/*.py) $(REPORT_CORE) $(CORE) $(ST)/report.params.json \
            socialwm/eval/goals.py \
-           socialwm/kinematics.py $(wildcard socialwm/wm/*.py) socialwm/sim/floorplan.py \
+           socialwm/kinematics.py $(wildcard socialwm/wm/*.py) socialwm/sim/scene.py socialwm/sim/floorplan.py \
            $(EVAL_POS) $(EVAL_IMG) $(ABLATE) | $(VENV_OK)
 	$(PY) stages/08_report.py $(STAGE_ARGS)
 report: $(REPORT)

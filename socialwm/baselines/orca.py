@@ -39,7 +39,7 @@ import pyrvo
 
 from socialwm.baselines.route_follower import RouteFollower
 from socialwm.sim import geodesic as G
-from socialwm.sim.floorplan import scene_from_id as scene_of  # "<family>-<split>-<index>" -> Scene
+from socialwm.sim.scene import scene_from_id as scene_of  # "<family>-<split>-<index>" -> Scene
 
 _TWO_PI = 2 * math.pi
 

@@ -16,7 +16,7 @@ PAPER = dict(episodes=_DATA["train_episodes"], transitions=_DATA["transitions"],
 
 
 def _scene_walls(scene_id: str) -> np.ndarray:
-    from socialwm.sim.floorplan import scene_from_id
+    from socialwm.sim.scene import scene_from_id
 
     return scene_from_id(scene_id).walls
 

@@ -76,7 +76,7 @@ def pick_episodes(eval_dirs: dict[str, Path], n: int) -> list[str]:
 def topdown_figure(eval_dirs: dict[str, Path], episode_ids: list[str], family: str, collision_m: float,
                    path: Path) -> str:
     """Rows = episodes, columns = methods: walls, robot path, pedestrian paths, goal, collisions."""
-    from socialwm.sim.floorplan import scene_from_id
+    from socialwm.sim.scene import scene_from_id
 
     pyplot = plt()
     n_r, n_c = len(episode_ids), len(eval_dirs)

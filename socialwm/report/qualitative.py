@@ -27,7 +27,7 @@ NOMINAL_C, REALIZABLE_C, PED_C = "tab:purple", "tab:orange", "gold"
 
 
 def _walls(scene_id: str) -> np.ndarray:
-    from socialwm.sim.floorplan import scene_from_id
+    from socialwm.sim.scene import scene_from_id
 
     return scene_from_id(str(scene_id)).walls
 

@@ -208,10 +208,3 @@ def boxes_to_segments(boxes):
             rgb.append(c)
     return (np.asarray(segs, np.float64), np.asarray(tex, np.int64),
             np.asarray(rgb, np.uint8).reshape(-1, 3), polys)
-
-
-def scene_from_id(scene_id: str):
-    """"home-train-0007" -> the Scene (cached)."""
-    from socialwm.sim.scene import make_scene
-    family, split, index = scene_id.rsplit("-", 2)
-    return make_scene(family, split, int(index))

@@ -54,3 +54,9 @@ def make_scene(family: str, split: str, index: int) -> Scene:
     walls.setflags(write=False)
     return Scene(f"{family}-{split}-{index:04d}", family, split, int(index), walls, tex, rgb,
                  polys, bounds, seed)
+
+
+def scene_from_id(scene_id: str) -> Scene:
+    """"home-train-0007" -> the Scene (cached)."""
+    family, split, index = scene_id.rsplit("-", 2)
+    return make_scene(family, split, int(index))
