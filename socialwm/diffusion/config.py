@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from socialwm.schema import check_bounds
+from socialwm.training_config import TrainingConfig
 
 BETA_SCHEDULES = ("squaredcos", "linear")
 PREDICTIONS = ("epsilon", "sample")
@@ -62,31 +63,16 @@ class DiffusionConfig:
 
 
 @dataclass(frozen=True)
-class TrainDiffusionConfig:
-    """Training schedule of the Diffusion Policy on the frozen social_wm latents, and its evaluation.
+class TrainDiffusionConfig(TrainingConfig):
+    """Training of the Diffusion Policy on the frozen social_wm latents, and its evaluation.
 
-    The same contexts, fields and meanings as `socialwm.cvae.config.TrainCVAEConfig` (an epoch is
-    `windows_per_epoch` contexts, 0 = every train context once; val_windows held-out contexts, the
-    CVAE's, 0 = all; eval_k candidates per context; max_train_minutes: stop after the running epoch
-    once reached, history.json says `truncated`), without the CVAE's beta. Loss: mean squared error
-    of the predicted noise (or clean chunk) in normalised action units, timesteps uniform in [0, T).
+    The CVAE's contexts, fields and meanings (`socialwm.cvae.config.TrainCVAEConfig`) without its
+    beta. Loss: mean squared error of the predicted noise (or clean chunk) in normalised action
+    units, timesteps uniform in [0, T).
     """
 
     epochs: int = field(default=20, metadata={"min": 1, "max": 10000})
-    windows_per_epoch: int = field(default=0, metadata={"min": 0})
     batch_size: int = field(default=256, metadata={"min": 1, "max": 65536})
     lr: float = field(default=1e-3, metadata={"min": 1e-7, "max": 1.0})
     weight_decay: float = field(default=1e-4, metadata={"min": 0.0, "max": 10.0})
-    warmup_frac: float = field(default=0.05, metadata={"min": 0.0, "max": 0.9})
-    min_lr_frac: float = field(default=0.05, metadata={"min": 0.0, "max": 1.0})
-    grad_clip: float = field(default=1.0, metadata={"min": 0.0, "max": 1000.0})  # 0 = off
-    val_windows: int = field(default=2000, metadata={"min": 0})
     eval_k: int = field(default=8, metadata={"min": 2, "max": 1024})
-    seed: int = field(default=0, metadata={"min": 0})
-    num_threads: int = field(default=0, metadata={"min": 0, "max": 256})  # 0 = torch's default
-    device: str = field(default="auto", metadata={"choices": ["auto", "cpu", "cuda"]})
-    max_train_minutes: float = field(default=0.0, metadata={"min": 0.0})  # 0 = no cap
-    progress: bool = True
-
-    def __post_init__(self):
-        check_bounds(self)

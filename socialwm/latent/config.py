@@ -12,6 +12,7 @@ import math
 from dataclasses import dataclass, field
 
 from socialwm.schema import check_bounds
+from socialwm.training_config import TrainingConfig
 
 LEWM_VARIANTS = ("cls", "patch")
 PAIR_FEATURES = ("concat", "diff", "concat_diff")
@@ -25,8 +26,9 @@ LEWM_FIELDS = ("image_size", "patch_size", "dim", "depth", "heads", "mlp_ratio",
 
 
 @dataclass(frozen=True)
-class LatentAblationConfig:
+class LatentAblationConfig(TrainingConfig):
     """The `latent` ablation: LeWM-CLS / LeWM-Patch trained here, frozen encoders from the cache.
+    The schedule's shared fields: `socialwm.training_config.TrainingConfig`.
 
     LeWM (end-to-end JEPA, trained from pixels; one model per entry of lewm_variants):
       image_size: side S the collected frames are resized to; patch_size: ViT patch side (S must be
@@ -38,12 +40,10 @@ class LatentAblationConfig:
       and their actions); action: which action conditions it ('nominal' = the command, as the
       world model; 'realized' = the executed pose change).
       Schedule: epochs of windows_per_epoch windows (history_len + 1 consecutive frames; 0 = every
-      train window once), batch_size, AdamW lr / weight_decay, linear warmup then cosine to
-      min_lr_frac, grad_clip (0 = off); loss = MSE(pred, next embedding) + lambda_sig * SIGReg over
-      every frame's embedding (sigreg_projections random directions, knots on [0, sigreg_t_max]).
+      train window once, in full batches); loss = MSE(pred, next embedding) + lambda_sig * SIGReg
+      over every frame's embedding (sigreg_projections random directions, knots on [0, sigreg_t_max]).
       max_train_episodes: train episodes decoded into RAM (0 = all; frames are S x S x 3 uint8);
-      max_train_minutes: safety cap per variant (0 = none); the run stops after the running epoch.
-      val_windows: held-out (val split) windows scored every epoch.
+      max_train_minutes applies per variant.
     Pose probe (the same pairs for every representation):
       pair_gaps: frame offsets g of the pairs (i, i+g) inside one episode; probe_train_pairs from
       the train split fit the probe, probe_val_pairs from the val split (disjoint scenes) score it;
@@ -63,8 +63,7 @@ class LatentAblationConfig:
       Cost = -cosine similarity of flattened latents (the planner's image-goal cost).
     bootstrap: resamples of the 95% intervals. dinov2_image_size: input side of the DINOv2 rows
     (multiple of 14; they run only when the encoder config's checkpoint file exists).
-    encode_batch_size: frames per batch when encoding probe frames. num_threads: torch threads
-    (0 = leave torch's default). device: 'auto' = CUDA when present.
+    encode_batch_size: frames per batch when encoding probe frames.
     """
 
     # ---- LeWM encoders (architecture) ----
@@ -84,19 +83,14 @@ class LatentAblationConfig:
     action: str = field(default="nominal", metadata={"choices": ["nominal", "realized"]})
     # ---- LeWM schedule ----
     epochs: int = field(default=10, metadata={"min": 1, "max": 10000})
-    windows_per_epoch: int = field(default=0, metadata={"min": 0})
     batch_size: int = field(default=128, metadata={"min": 2, "max": 65536})
     lr: float = field(default=5e-4, metadata={"min": 1e-7, "max": 1.0})
     weight_decay: float = field(default=1e-3, metadata={"min": 0.0, "max": 10.0})
-    warmup_frac: float = field(default=0.05, metadata={"min": 0.0, "max": 0.9})
-    min_lr_frac: float = field(default=0.05, metadata={"min": 0.0, "max": 1.0})
-    grad_clip: float = field(default=1.0, metadata={"min": 0.0, "max": 1000.0})
     lambda_sig: float = field(default=0.09, metadata={"min": 0.0, "max": 1000.0})
     sigreg_projections: int = field(default=1024, metadata={"min": 1, "max": 65536})
     sigreg_knots: int = field(default=17, metadata={"min": 3, "max": 257})
     sigreg_t_max: float = field(default=3.0, metadata={"min": 0.1, "max": 20.0})
     max_train_episodes: int = field(default=0, metadata={"min": 0})
-    max_train_minutes: float = field(default=0.0, metadata={"min": 0.0})
     val_windows: int = field(default=1000, metadata={"min": 0})
     # ---- pose probe ----
     pair_gaps: tuple[int, ...] = field(default=(1, 2, 4))
@@ -115,10 +109,6 @@ class LatentAblationConfig:
     bootstrap: int = field(default=1000, metadata={"min": 10, "max": 100000})
     dinov2_image_size: int = field(default=224, metadata={"min": 14, "max": 1024})
     encode_batch_size: int = field(default=64, metadata={"min": 1, "max": 4096})
-    seed: int = field(default=0, metadata={"min": 0})
-    num_threads: int = field(default=0, metadata={"min": 0, "max": 256})
-    device: str = field(default="auto", metadata={"choices": ["auto", "cpu", "cuda"]})
-    progress: bool = True
 
     def __post_init__(self):
         check_bounds(self)

@@ -10,6 +10,7 @@ import math
 from dataclasses import dataclass, field
 
 from socialwm.schema import check_bounds
+from socialwm.training_config import TrainingConfig
 
 VARIANTS = ("latent_wm", "social_wm")
 
@@ -49,8 +50,9 @@ class WorldModelConfig:
 
 
 @dataclass(frozen=True)
-class TrainWMConfig:
-    """Stage 03: training schedule, loss weights and the residual diagnostic.
+class TrainWMConfig(TrainingConfig):
+    """Stage 03: training schedule, loss weights and the residual diagnostic (the shared fields:
+    `socialwm.training_config.TrainingConfig`).
 
     variants: which models to train ('latent_wm' = no ID loss into the trunk, its ID head is a
     stop-gradient probe; 'social_wm' = full objective, eq. 6). pretrain_epochs train the shared
@@ -60,22 +62,14 @@ class TrainWMConfig:
     extra ID NLL on the predictor's own transitions, teacher-forced and along the open-loop chunk,
     labelled with the realized actions: the transitions the planner scores (0 = the paper's objective).
     sigreg_projections: fresh random directions per step; sigreg_knots on [0, sigreg_t_max].
-    val_windows: held-out windows scored every epoch (0 = all). diag_*: the residual diagnostic.
-    max_train_minutes: safety cap per phase (pretrain, each variant); when reached, the phase stops
-    after the running epoch, its model is saved and its history.json says `truncated`. device 'auto' = CUDA when present (bf16 autocast there).
+    diag_*: the residual diagnostic. max_train_minutes applies per phase (pretrain, each variant).
+    device 'auto' = CUDA when present (bf16 autocast there).
     """
 
     variants: tuple[str, ...] = field(default=VARIANTS)
     pretrain_epochs: int = field(default=6, metadata={"min": 0, "max": 10000})
     joint_epochs: int = field(default=4, metadata={"min": 1, "max": 10000})
-    windows_per_epoch: int = field(default=0, metadata={"min": 0})
-    batch_size: int = field(default=64, metadata={"min": 1, "max": 65536})
-    lr: float = field(default=3e-4, metadata={"min": 1e-7, "max": 1.0})
     id_lr_mult: float = field(default=10.0, metadata={"min": 0.0, "max": 1000.0})
-    weight_decay: float = field(default=0.05, metadata={"min": 0.0, "max": 10.0})
-    warmup_frac: float = field(default=0.05, metadata={"min": 0.0, "max": 0.9})
-    min_lr_frac: float = field(default=0.05, metadata={"min": 0.0, "max": 1.0})
-    grad_clip: float = field(default=1.0, metadata={"min": 0.0, "max": 1000.0})  # 0 = off
     lambda_tf: float = field(default=1.0, metadata={"min": 0.0, "max": 1000.0})
     lambda_ol: float = field(default=1.0, metadata={"min": 0.0, "max": 1000.0})
     lambda_sig: float = field(default=0.1, metadata={"min": 0.0, "max": 1000.0})
@@ -84,14 +78,8 @@ class TrainWMConfig:
     sigreg_projections: int = field(default=256, metadata={"min": 1, "max": 65536})
     sigreg_knots: int = field(default=17, metadata={"min": 3, "max": 257})
     sigreg_t_max: float = field(default=3.0, metadata={"min": 0.1, "max": 20.0})
-    val_windows: int = field(default=2000, metadata={"min": 0})
     diag_max_episodes: int = field(default=0, metadata={"min": 0})  # 0 = every held-out episode
     diag_conflict_radius_m: float = field(default=1.5, metadata={"min": 0.1, "max": 20.0})
-    seed: int = field(default=0, metadata={"min": 0})
-    num_threads: int = field(default=0, metadata={"min": 0, "max": 256})  # 0 = torch's default
-    device: str = field(default="auto", metadata={"choices": ["auto", "cpu", "cuda"]})
-    max_train_minutes: float = field(default=0.0, metadata={"min": 0.0})  # 0 = no cap
-    progress: bool = True
 
     def __post_init__(self):
         check_bounds(self)
