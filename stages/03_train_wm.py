@@ -15,11 +15,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 import torch.distributed as dist  # noqa: E402
 
 from socialwm import io, pipeline  # noqa: E402
+from socialwm.device import resolve_device  # noqa: E402
 from socialwm.report.wm import write_report  # noqa: E402
 from socialwm.wm.data import open_split  # noqa: E402
 from socialwm.wm.diagnostic import run_diagnostic  # noqa: E402
 from socialwm.wm.model import load_world_model  # noqa: E402
-from socialwm.wm.train import resolve_device, train_world_models  # noqa: E402
+from socialwm.wm.train import train_world_models  # noqa: E402
 
 with pipeline.stage("train_wm") as run:
     wm_cfg, cfg, robot = run.params["world_model"], run.params["train_wm"], run.params["sim"].robot

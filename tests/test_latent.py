@@ -135,8 +135,8 @@ class ShiftWindows:
     def __len__(self):
         return len(self.frames)
 
-    def batch(self, rows):
-        return torch.from_numpy(self.frames[rows]), torch.from_numpy(self.actions[rows])
+    def batch(self, rows, device="cpu"):
+        return torch.from_numpy(self.frames[rows]).to(device), torch.from_numpy(self.actions[rows]).to(device)
 
 
 def test_sigreg_trained_lewm_lowers_its_loss_and_resumes(tmp_path):

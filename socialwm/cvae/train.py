@@ -4,44 +4,33 @@ The world model is loaded from its checkpoint and stays frozen (eval mode, no gr
 the current frame's cached encoder tokens into z_t, the CVAE learns p(a_{t:t+H-1} | z_t, a_{t-T+1:t-1})
 (eq. cvae) with AdamW under linear warmup + cosine decay, beta optionally ramped up from 0.
 
-<out>/checkpoint.pt is written every epoch (model, optimiser, step, history) and resumed from
-when it matches the run's settings and world model; epoch e's contexts and noise are drawn from
-generators seeded by (seed, e), so an interrupted and resumed run ends exactly where an
-uninterrupted one does. When training is done: <out>/model.pt, <out>/history.json, and the
-held-out evaluation (`evaluate`).
+Training is one run of `socialwm.training.Trainer` in <out>/ (a checkpoint every epoch, resumed
+from when it matches the run's settings and world model; epoch e's contexts and noise seeded by
+(seed, e)). When done: <out>/model.pt, <out>/history.json, and the held-out evaluation (`evaluate`).
 """
 from __future__ import annotations
 
 import logging
-import math
-import time
 from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 import torch
-from torch import nn
-from tqdm import tqdm
 
 from socialwm import io
-from socialwm.checkpoints import CheckpointError, load_training_state, save_training_state
+from socialwm.checkpoints import CheckpointError
 from socialwm.cvae.config import CVAEConfig, TrainCVAEConfig
 from socialwm.cvae.data import Contexts
 from socialwm.cvae.model import CVAE
+from socialwm.device import resolve_device
 from socialwm.kinematics import integrate_chunk
+from socialwm.training import Trainer, param_groups, seed_of, torch_threads
 from socialwm.wm.data import cache_shape, open_split
 from socialwm.wm.model import WorldModel, load_world_model
-from socialwm.wm.train import _seed, lr_factor
 
 log = logging.getLogger(__name__)
 AXES = ("fwd_m", "lat_m", "yaw_rad")
 N_EXAMPLES = 6   # val contexts kept for the report's sample figure
-
-
-def resolve_device(name: str) -> torch.device:
-    if name == "cuda" and not torch.cuda.is_available():
-        raise ValueError("train_cvae.device: 'cuda' requested but CUDA is not available; use 'auto' or 'cpu'")
-    return torch.device("cuda" if name == "auto" and torch.cuda.is_available() else ("cpu" if name == "auto" else name))
 
 
 def load_frozen_world_model(wm_path, device, action_bounds=None) -> WorldModel:
@@ -62,117 +51,10 @@ def load_frozen_world_model(wm_path, device, action_bounds=None) -> WorldModel:
     return wm.eval()
 
 
-def param_groups(model: nn.Module, weight_decay: float) -> list[dict]:
-    decay = [p for p in model.parameters() if p.dim() >= 2]
-    no_decay = [p for p in model.parameters() if p.dim() < 2]
-    return [{"params": decay, "weight_decay": weight_decay}, {"params": no_decay, "weight_decay": 0.0}]
-
-
-class Trainer:
-    """Epoch loop, validation and checkpoints of one CVAE run in `out_dir`."""
-
-    def __init__(self, model: CVAE, wm: WorldModel, train: Contexts, val: Contexts, cfg: TrainCVAEConfig,
-                 out_dir: Path, device, fingerprint: dict):
-        self.model, self.wm, self.train_c, self.val_c, self.cfg = model, wm, train, val, cfg
-        self.dir, self.device, self.fingerprint = Path(out_dir), device, fingerprint
-        self.optimizer = torch.optim.AdamW(param_groups(model, cfg.weight_decay), lr=cfg.lr, betas=(0.9, 0.95))
-        self.per_epoch = cfg.windows_per_epoch or len(train)
-        self.steps_per_epoch = max(1, math.ceil(self.per_epoch / cfg.batch_size))
-        self.total_steps = self.steps_per_epoch * cfg.epochs
-        self.step, self.epoch, self.history, self.truncated = 0, 0, [], False
-        self.val_rows = np.random.default_rng(_seed(cfg.seed, "cvae", "val")).permutation(len(val))[:cfg.val_windows or len(val)]
-
-    # ---- checkpoint ----
-    @property
-    def ckpt_path(self) -> Path:
-        return self.dir / "checkpoint.pt"
-
-    def save_checkpoint(self) -> None:
-        save_training_state(self.ckpt_path, self.fingerprint, self.model, self.optimizer, self.epoch, self.step,
-                            self.history)
-
-    def try_resume(self) -> bool:
-        state = load_training_state(self.ckpt_path, self.fingerprint, self.model, self.optimizer, self.device,
-                                    "train_cvae", log)
-        if state is None:
-            return False
-        self.epoch, self.step, self.history = state
-        log.info("train_cvae: resumed after epoch %d/%d", self.epoch, self.cfg.epochs)
-        return True
-
-    # ---- loops ----
-    def encode(self, batch: dict) -> torch.Tensor:
-        with torch.no_grad():
-            return self.wm.encode(batch["tokens"]).float()
-
-    def beta_now(self) -> float:
-        ramp = self.cfg.beta_warmup_frac * self.total_steps
-        return self.cfg.beta * (min(1.0, (self.step + 1) / ramp) if ramp >= 1 else 1.0)
-
-    def train_epoch(self, epoch: int) -> dict:
-        self.model.train()
-        cfg, n = self.cfg, len(self.train_c)
-        rng = np.random.default_rng(_seed(cfg.seed, "cvae", epoch))
-        rows = rng.choice(n, self.per_epoch, replace=self.per_epoch > n) if cfg.windows_per_epoch else rng.permutation(n)
-        torch.manual_seed(_seed(cfg.seed, "cvae", epoch, "torch"))
-        sums: dict[str, float] = {}
-        bar = tqdm(range(self.steps_per_epoch), desc=f"cvae {epoch + 1}/{cfg.epochs}", leave=False, disable=not cfg.progress)
-        for i in bar:
-            f = lr_factor(self.step, self.total_steps, cfg.warmup_frac, cfg.min_lr_frac)
-            for g in self.optimizer.param_groups:
-                g["lr"] = cfg.lr * f
-            batch = self.train_c.batch(rows[i * cfg.batch_size:(i + 1) * cfg.batch_size], self.device)
-            beta = self.beta_now()
-            out = self.model(self.encode(batch), batch["a_hist"], batch["chunk"], beta)
-            self.optimizer.zero_grad(set_to_none=True)
-            out["loss"].backward()
-            if cfg.grad_clip > 0:
-                nn.utils.clip_grad_norm_(self.model.parameters(), cfg.grad_clip)
-            self.optimizer.step()
-            self.step += 1
-            for k, v in out.items():
-                sums[k] = sums.get(k, 0.0) + float(v.detach())
-            sums["beta"] = sums.get("beta", 0.0) + beta
-            if i % 20 == 0:
-                bar.set_postfix(l1=f"{sums['l1'] / (i + 1):.4f}", kl=f"{sums['kl'] / (i + 1):.2f}", lr=f"{cfg.lr * f:.1e}")
-        return {k: v / self.steps_per_epoch for k, v in sums.items()}
-
-    @torch.no_grad()
-    def validate(self) -> dict:
-        """Held-out recon / KL with one posterior draw (fixed noise); loss at the full beta."""
-        self.model.eval()
-        sums, count = {}, 0
-        with torch.random.fork_rng(devices=[]):
-            torch.manual_seed(_seed(self.cfg.seed, "cvae", "val", "torch"))
-            for lo in range(0, len(self.val_rows), self.cfg.batch_size):
-                part = self.val_rows[lo:lo + self.cfg.batch_size]
-                batch = self.val_c.batch(part, self.device)
-                out = self.model(self.encode(batch), batch["a_hist"], batch["chunk"], self.cfg.beta)
-                for k, v in out.items():
-                    sums[k] = sums.get(k, 0.0) + float(v) * len(part)
-                count += len(part)
-        return {k: v / max(count, 1) for k, v in sums.items()}
-
-    def run(self, deadline: float | None, stop_after_epoch: int | None = None) -> list[dict]:
-        self.try_resume()
-        while self.epoch < self.cfg.epochs:
-            if deadline is not None and time.monotonic() > deadline:
-                log.warning("train_cvae: max_train_minutes reached; stopping after epoch %d/%d", self.epoch, self.cfg.epochs)
-                self.truncated = True
-                break
-            t0 = time.perf_counter()
-            train = self.train_epoch(self.epoch)
-            val = self.validate()
-            self.epoch += 1
-            self.history.append({"epoch": self.epoch, "step": self.step, "seconds": round(time.perf_counter() - t0, 2),
-                                 "train": train, "val": val})
-            log.info("cvae epoch %d/%d: train l1 %.4f kl %.2f (beta %.3g) | val l1 %.4f kl %.2f loss %.3f  %.0fs",
-                     self.epoch, self.cfg.epochs, train["l1"], train["kl"], train["beta"], val["l1"], val["kl"],
-                     val["loss"], self.history[-1]["seconds"])
-            self.save_checkpoint()
-            if stop_after_epoch is not None and self.epoch >= stop_after_epoch:
-                break  # used by tests to simulate an interruption
-        return self.history
+def frozen_latents(wm: WorldModel, batch: dict) -> torch.Tensor:
+    """z_t (B, M, D) float32 of a batch of contexts, from the frozen world model."""
+    with torch.no_grad():
+        return wm.encode(batch["tokens"]).float()
 
 
 # ------------------------------------------------------------------------------------------
@@ -198,7 +80,7 @@ def evaluate(model: CVAE, wm: WorldModel, contexts: Contexts, rows: np.ndarray, 
     trajectories: minADE / minFDE over the k [m] and the mean pairwise distance of their end points [m].
     examples: the first N_EXAMPLES contexts' recorded / realized chunks and k samples (physical)."""
     model.eval()
-    gen = torch.Generator(device=device).manual_seed(_seed(seed, "cvae", "eval"))
+    gen = torch.Generator(device=device).manual_seed(seed_of(seed, "cvae", "eval"))
     acc: dict[str, torch.Tensor] = {}
     n, kl_dims = 0, None
     examples = {}
@@ -259,16 +141,13 @@ def fit_on_frozen_latents(kind: str, collect_dir, cache_dir, wm_path, out_dir, m
     """What training a proposer on the frozen world model's latents takes, whichever the proposer (the
     CVAE here, the Diffusion Policy in socialwm.diffusion.train): the frozen world model (its action
     bounds checked against `action_bounds`) and the contexts of both splits, with clear errors; the
-    fingerprint that a resumed checkpoint must match; the trainer's run under `cfg.max_train_minutes`;
-    history.json and model.pt. build(wm, train_c, val_c, device, fingerprint) -> (model, trainer);
+    fingerprint that a resumed checkpoint must match; the trainer's run; history.json and model.pt.
+    build(wm, train_c, val_c, device, fingerprint) -> (model, trainer, its loss);
     finish(result, model, wm, train_c, val_c, trainer, device) fills the held-out evaluation of a
     complete run. Runs at cfg.num_threads torch threads (0 = as set), restored on return."""
     out_dir, logger = Path(out_dir), logger or log
     device = resolve_device(cfg.device)
-    threads_before = torch.get_num_threads()
-    if cfg.num_threads > 0:
-        torch.set_num_threads(cfg.num_threads)
-    try:
+    with torch_threads(cfg.num_threads):
         wm = load_frozen_world_model(wm_path, device, action_bounds)
         T, H = wm.cfg.history_len, wm.cfg.horizon_len
         train_shards, val_shards = open_split(collect_dir, cache_dir, "train"), open_split(collect_dir, cache_dir, "val")
@@ -287,15 +166,12 @@ def fit_on_frozen_latents(kind: str, collect_dir, cache_dir, wm_path, out_dir, m
                                  if k not in ("progress", "num_threads", "max_train_minutes", "eval_k", "device")},
                        "world_model_sha256": io.sha256_file(wm_path), "contexts": [len(train_c), len(val_c)]}
         torch.manual_seed(cfg.seed)
-        model, trainer = build(wm, train_c, val_c, device, fingerprint)
-        deadline = time.monotonic() + 60 * cfg.max_train_minutes if cfg.max_train_minutes > 0 else None
-        history = trainer.run(deadline, stop_after_epoch)
-        complete = trainer.epoch >= cfg.epochs or trainer.truncated
+        model, trainer, loss = build(wm, train_c, val_c, device, fingerprint)
+        history = trainer.run(loss, stop_after_epoch)
+        complete = trainer.complete
         train_s = round(sum(h["seconds"] for h in history), 2)
-        io.write_json(out_dir / "history.json", {"epochs": cfg.epochs, "history": history, "truncated": trainer.truncated,
-                                                 "windows_per_epoch": trainer.per_epoch,
-                                                 "steps_per_epoch": trainer.steps_per_epoch})
-        result = {"history": history, "complete": bool(complete), "truncated": trainer.truncated,
+        trainer.write_history()
+        result = {"history": history, "complete": complete, "truncated": trainer.truncated,
                   "model_path": out_dir / "model.pt", "evaluation": None, "examples": {},
                   "n_train_contexts": len(train_c), "n_val_contexts": len(val_c),
                   "parameters": sum(p.numel() for p in model.parameters()), "train_s": train_s}
@@ -305,8 +181,6 @@ def fit_on_frozen_latents(kind: str, collect_dir, cache_dir, wm_path, out_dir, m
                    world_model=str(wm_path), world_model_sha256=fingerprint["world_model_sha256"])
         finish(result, model, wm, train_c, val_c, trainer, device)
         return result
-    finally:
-        torch.set_num_threads(threads_before)
 
 
 def train_cvae(collect_dir, cache_dir, wm_path, out_dir, cvae_cfg: CVAEConfig, train_cfg: TrainCVAEConfig,
@@ -324,7 +198,19 @@ def train_cvae(collect_dir, cache_dir, wm_path, out_dir, cvae_cfg: CVAEConfig, t
     def build(wm, train_c, val_c, device, fingerprint):
         T, H = wm.cfg.history_len, wm.cfg.horizon_len
         model = CVAE(cvae_cfg, wm.cfg.tokens, wm.cfg.dim, T, H, wm.actions.low.tolist(), wm.actions.high.tolist()).to(device)
-        return model, Trainer(model, wm, train_c, val_c, cfg, Path(out_dir), device, fingerprint)
+        trainer = Trainer("train_cvae", model, train_c, val_c, cfg, cfg.epochs, out_dir, device, fingerprint,
+                          param_groups(model.named_parameters(), cfg.weight_decay), tag=("cvae",),
+                          val_tag=("cvae", "val"), val_seed=("cvae", "val", "torch"))
+        ramp = cfg.beta_warmup_frac * trainer.total_steps
+
+        def loss(batch, generator, step):
+            z = frozen_latents(wm, batch)
+            if step is None:  # held out: one posterior draw, at the full beta
+                return model(z, batch["a_hist"], batch["chunk"], cfg.beta)
+            beta = cfg.beta * (min(1.0, (step + 1) / ramp) if ramp >= 1 else 1.0)
+            return {**model(z, batch["a_hist"], batch["chunk"], beta), "beta": beta}
+
+        return model, trainer, loss
 
     def finish(result, model, wm, train_c, val_c, trainer, device):
         result["evaluation"], result["examples"] = evaluate(model, wm, val_c, trainer.val_rows, cfg.eval_k,

@@ -2,11 +2,9 @@
 
 The CVAE's setting (socialwm.cvae.train): the same contexts (socialwm.cvae.data.Contexts: frame t,
 its T-1 past nominal actions, its next H nominal actions), the same frozen world model turning the
-cached tokens into z_t, the same held-out rows, AdamW under linear warmup + cosine decay, and the
-CVAE's Trainer for the checkpoint (<out>/checkpoint.pt every epoch, resumed when it matches the
-run's settings and world model; epoch e's contexts and noise drawn from generators seeded by
-(seed, e), so an interrupted and resumed run ends exactly where an uninterrupted one does). The loss
-is the denoising MSE (`DiffusionPolicy.forward`). When done: <out>/model.pt, history.json, and the
+cached tokens into z_t, the same held-out rows, and one run of `socialwm.training.Trainer` (a
+checkpoint every epoch, resumed when it matches the run's settings and world model). The loss is
+the denoising MSE (`DiffusionPolicy.forward`). When done: <out>/model.pt, history.json, and the
 held-out evaluation (`evaluate`) in summary.json.
 """
 from __future__ import annotations
@@ -18,95 +16,19 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from torch import nn
-from tqdm import tqdm
 
 from socialwm import io
 from socialwm.cvae.data import Contexts
-from socialwm.cvae.train import Trainer, _mean_pairwise, fit_on_frozen_latents
+from socialwm.cvae.train import _mean_pairwise, fit_on_frozen_latents, frozen_latents
 from socialwm.diffusion.config import DiffusionConfig, TrainDiffusionConfig
 from socialwm.diffusion.model import DiffusionPolicy
 from socialwm.kinematics import integrate_chunk
+from socialwm.training import Trainer, param_groups, seed_of
 from socialwm.wm.model import WorldModel
-from socialwm.wm.train import _seed, lr_factor
 
 log = logging.getLogger(__name__)
 N_EXAMPLES = 6          # val contexts kept for a report's sample figure
 LATENCY_REPEATS = 20    # timed sample() calls of one context x k candidates
-
-
-class DiffusionTrainer(Trainer):
-    """The CVAE's Trainer (optimiser, schedule, checkpoint, resume, val rows) with the denoising loss;
-    epoch lines go to `logger` (default: this module's)."""
-
-    def __init__(self, *args, logger: logging.Logger | None = None, **kwargs):
-        super().__init__(*args, **kwargs)
-        self.log = logger or log
-
-    def _step_out(self, batch: dict, generator: torch.Generator | None = None) -> dict:
-        return self.model(self.encode(batch), batch["a_hist"], batch["chunk"], generator=generator)
-
-    def train_epoch(self, epoch: int) -> dict:
-        self.model.train()
-        cfg, n = self.cfg, len(self.train_c)
-        rng = np.random.default_rng(_seed(cfg.seed, "diffusion", epoch))
-        rows = rng.choice(n, self.per_epoch, replace=self.per_epoch > n) if cfg.windows_per_epoch else rng.permutation(n)
-        torch.manual_seed(_seed(cfg.seed, "diffusion", epoch, "torch"))
-        sums: dict[str, float] = {}
-        bar = tqdm(range(self.steps_per_epoch), desc=f"diffusion {epoch + 1}/{cfg.epochs}", leave=False,
-                   disable=not cfg.progress)
-        for i in bar:
-            f = lr_factor(self.step, self.total_steps, cfg.warmup_frac, cfg.min_lr_frac)
-            for g in self.optimizer.param_groups:
-                g["lr"] = cfg.lr * f
-            out = self._step_out(self.train_c.batch(rows[i * cfg.batch_size:(i + 1) * cfg.batch_size], self.device))
-            self.optimizer.zero_grad(set_to_none=True)
-            out["loss"].backward()
-            if cfg.grad_clip > 0:
-                nn.utils.clip_grad_norm_(self.model.parameters(), cfg.grad_clip)
-            self.optimizer.step()
-            self.step += 1
-            for k, v in out.items():
-                sums[k] = sums.get(k, 0.0) + float(v.detach())
-            if i % 20 == 0:
-                bar.set_postfix(mse=f"{sums['loss'] / (i + 1):.4f}", lr=f"{cfg.lr * f:.1e}")
-        return {k: v / self.steps_per_epoch for k, v in sums.items()}
-
-    @torch.no_grad()
-    def validate(self) -> dict:
-        """Held-out denoising loss with fixed noise and timesteps (the same draws every epoch)."""
-        self.model.eval()
-        gen = torch.Generator(device=self.device).manual_seed(_seed(self.cfg.seed, "diffusion", "val"))
-        sums, count = {}, 0
-        for lo in range(0, len(self.val_rows), self.cfg.batch_size):
-            part = self.val_rows[lo:lo + self.cfg.batch_size]
-            out = self._step_out(self.val_c.batch(part, self.device), gen)
-            for k, v in out.items():
-                sums[k] = sums.get(k, 0.0) + float(v) * len(part)
-            count += len(part)
-        return {k: v / max(count, 1) for k, v in sums.items()}
-
-    def run(self, deadline: float | None, stop_after_epoch: int | None = None) -> list[dict]:
-        self.try_resume()
-        while self.epoch < self.cfg.epochs:
-            if deadline is not None and time.monotonic() > deadline:
-                self.log.warning("train_diffusion: max_train_minutes reached; stopping after epoch %d/%d",
-                            self.epoch, self.cfg.epochs)
-                self.truncated = True
-                break
-            t0 = time.perf_counter()
-            train = self.train_epoch(self.epoch)
-            val = self.validate()
-            self.epoch += 1
-            self.history.append({"epoch": self.epoch, "step": self.step, "seconds": round(time.perf_counter() - t0, 2),
-                                 "train": train, "val": val})
-            self.log.info("diffusion epoch %d/%d: train mse %.4f x0-l1 %.4f | val mse %.4f x0-l1 %.4f  %.0fs",
-                     self.epoch, self.cfg.epochs, train["loss"], train["x0_l1"], val["loss"], val["x0_l1"],
-                     self.history[-1]["seconds"])
-            self.save_checkpoint()
-            if stop_after_epoch is not None and self.epoch >= stop_after_epoch:
-                break  # used by tests to simulate an interruption
-        return self.history
 
 
 # ------------------------------------------------------------------------------------------
@@ -124,7 +46,7 @@ def evaluate(model: DiffusionPolicy, wm: WorldModel, contexts: Contexts, rows: n
     [m]. sample_latency_ms: median wall time of one sample() call for one context x k candidates (a
     planning step's proposal). examples: the first N_EXAMPLES contexts' recorded / realized chunks and k samples."""
     model.eval()
-    gen = torch.Generator(device=device).manual_seed(_seed(seed, "diffusion", "eval"))
+    gen = torch.Generator(device=device).manual_seed(seed_of(seed, "diffusion", "eval"))
     acc: dict[str, torch.Tensor] = {}
     n, examples, first = 0, {}, None
 
@@ -195,7 +117,15 @@ def train_diffusion(collect_dir, cache_dir, wm_path, out_dir, diff_cfg: Diffusio
         T, H = wm.cfg.history_len, wm.cfg.horizon_len
         model = DiffusionPolicy(diff_cfg, wm.cfg.tokens, wm.cfg.dim, T, H, wm.actions.low.tolist(),
                                 wm.actions.high.tolist()).to(device)
-        return model, DiffusionTrainer(model, wm, train_c, val_c, cfg, out_dir, device, fingerprint, logger=logger)
+        trainer = Trainer("train_diffusion", model, train_c, val_c, cfg, cfg.epochs, out_dir, device, fingerprint,
+                          param_groups(model.named_parameters(), cfg.weight_decay), tag=("diffusion",),
+                          val_tag=("cvae", "val"), val_seed=("diffusion", "val"), generator_device=device, logger=logger)
+
+        def loss(batch, generator, step):  # training noise from torch's seeded stream, held-out noise fixed
+            return model(frozen_latents(wm, batch), batch["a_hist"], batch["chunk"],
+                         generator=None if step is not None else generator)
+
+        return model, trainer, loss
 
     def finish(result, model, wm, train_c, val_c, trainer, device):
         ev, result["examples"] = evaluate(model, wm, val_c, trainer.val_rows, cfg.eval_k, cfg.batch_size, cfg.seed, device)

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import torch
 
+from socialwm.device import resolve_device
+
 from .base import FrozenEncoder, file_sha256
 from .config import EncodeCacheConfig, EncoderConfig
 from .dinov2 import DinoV2ViTS14Encoder, MissingCheckpointError
@@ -16,15 +18,6 @@ ENCODERS = {
     "dinov2_vits14": lambda cfg: DinoV2ViTS14Encoder(tokens=cfg.tokens, image_size=cfg.image_size,
                                                      checkpoint=cfg.dinov2_checkpoint),
 }
-
-
-def resolve_device(device: str) -> torch.device:
-    """'auto' -> cuda when available else cpu; 'cuda' without a GPU is an error."""
-    if device == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if device == "cuda" and not torch.cuda.is_available():
-        raise RuntimeError("encoder.device: cuda requested but torch sees no CUDA device; use auto or cpu")
-    return torch.device(device)
 
 
 def make_encoder(cfg: EncoderConfig, device: str | torch.device | None = None) -> FrozenEncoder:

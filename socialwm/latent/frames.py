@@ -154,6 +154,7 @@ class PixelWindows:
     def __len__(self) -> int:
         return len(self.starts)
 
-    def batch(self, rows: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+    def batch(self, rows: np.ndarray, device="cpu") -> tuple[torch.Tensor, torch.Tensor]:
         frames = self.starts[rows][:, None] + np.arange(self.window)
-        return torch.from_numpy(self.frames[frames]), torch.from_numpy(self.actions[frames[:, :-1]])
+        return (torch.from_numpy(self.frames[frames]).to(device),
+                torch.from_numpy(self.actions[frames[:, :-1]]).to(device))

@@ -13,15 +13,12 @@ frame's embedding is what keeps it from collapsing. Two readouts, one model each
   patch  the patch grid adaptively average-pooled to M tokens, each projected -> z (M, D);
          SIGReg sees the flattened (M*D) frame embedding, the vector the probes and the image-goal
          cost use.
-Training follows stage 03's conventions: AdamW, linear warmup + cosine, a checkpoint every epoch
-(model, optimiser, history, keyed by a fingerprint of the settings) that a rerun resumes from,
-per-epoch seeds so a resumed run ends where an uninterrupted one does, a time cap per variant.
+Training is one run of `socialwm.training.Trainer` per variant, as every model of the project.
 """
 from __future__ import annotations
 
 import logging
 import math
-import time
 from dataclasses import asdict
 from pathlib import Path
 
@@ -29,17 +26,15 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
-from tqdm import tqdm
 
-from socialwm import io
-from socialwm.checkpoints import load_checkpoint, load_training_state, save_checkpoint, save_training_state
+from socialwm.checkpoints import load_checkpoint, save_checkpoint
 from socialwm.encoders.base import IMAGENET_MEAN, IMAGENET_STD
 from socialwm.latent.config import LEWM_FIELDS, LatentAblationConfig
 from socialwm.latent.frames import PixelWindows
+from socialwm.training import Trainer, param_groups, seed_of
 from socialwm.wm.config import WorldModelConfig
 from socialwm.wm.model import DEFAULT_ACTION_HIGH, DEFAULT_ACTION_LOW, ActionNormalizer, Block, Predictor
 from socialwm.wm.sigreg import SIGReg
-from socialwm.wm.train import _seed, lr_factor
 
 log = logging.getLogger(__name__)
 CHECKPOINT_FORMAT = 1
@@ -167,9 +162,12 @@ class LeWMObjective(nn.Module):
         self.model, self.cfg = model, cfg
         self.sigreg = SIGReg(cfg.sigreg_projections, cfg.sigreg_knots, cfg.sigreg_t_max)
 
-    def forward(self, pixels: torch.Tensor, actions: torch.Tensor, generator=None) -> dict[str, torch.Tensor]:
-        """pixels (B, T+1, S, S, 3) uint8, actions (B, T, 3) physical -> losses (scalars)."""
+    def forward(self, pixels: torch.Tensor, actions: torch.Tensor, generator=None) -> dict[str, torch.Tensor] | None:
+        """pixels (B, T+1, S, S, 3) uint8, actions (B, T, 3) physical -> losses (scalars); None for a
+        batch of one (no spread to regularise)."""
         b, w = pixels.shape[:2]
+        if b < 2:
+            return None
         m = self.model
         z = m.encode(m.preprocess(pixels.reshape(b * w, *pixels.shape[2:]))).reshape(b, w, m.tokens, -1)
         pred = m.predict(z[:, :-1], actions.to(z.device))
@@ -181,16 +179,11 @@ class LeWMObjective(nn.Module):
         return {"loss": tf + self.cfg.lambda_sig * sig, "tf": tf, "sig": sig, "tf_copy": copy, "emb_std": emb_std}
 
 
-def _param_groups(model: nn.Module, weight_decay: float) -> list[dict]:
-    decay = [p for n, p in model.named_parameters() if p.dim() >= 2 and "pos" not in n and "token" not in n]
-    no_decay = [p for n, p in model.named_parameters() if not (p.dim() >= 2 and "pos" not in n and "token" not in n)]
-    return [{"params": decay, "weight_decay": weight_decay}, {"params": no_decay, "weight_decay": 0.0}]
-
-
 def train_lewm(variant: str, train: PixelWindows, val: PixelWindows, cfg: LatentAblationConfig, out_dir,
                device="cpu", action_low=DEFAULT_ACTION_LOW, action_high=DEFAULT_ACTION_HIGH,
                fingerprint: dict | None = None, stop_after_epoch: int | None = None) -> dict:
-    """Train (or resume) one LeWM variant into out_dir/{checkpoint.pt, model.pt, history.json}.
+    """Train (or resume) one LeWM variant into out_dir/{checkpoint.pt, model.pt, history.json}, in full
+    batches (BatchNorm, SIGReg).
 
     Returns {"model": LeWM (eval mode), "history": [...], "truncated": bool, "model_path": Path,
     "complete": bool}. stop_after_epoch simulates an interruption (tests)."""
@@ -199,94 +192,19 @@ def train_lewm(variant: str, train: PixelWindows, val: PixelWindows, cfg: Latent
     if len(train) == 0 or len(val) == 0:
         raise ValueError(f"LeWM {variant}: no {cfg.history_len + 1}-frame windows in the "
                          f"{'train' if len(train) == 0 else 'val'} episodes; lower latent.history_len")
-    torch.manual_seed(_seed(cfg.seed, "lewm", variant, "init"))
+    torch.manual_seed(seed_of(cfg.seed, "lewm", variant, "init"))
     model = LeWM(cfg, variant, action_low, action_high).to(device)
     objective = LeWMObjective(model, cfg).to(device)
-    optimizer = torch.optim.AdamW(_param_groups(model, cfg.weight_decay), lr=cfg.lr, betas=(0.9, 0.95))
-    per_epoch = cfg.windows_per_epoch or len(train)
-    steps_per_epoch = max(1, per_epoch // cfg.batch_size)                # full batches: BatchNorm, SIGReg
-    total = steps_per_epoch * cfg.epochs
     fingerprint = {**(fingerprint or {}), "variant": variant, "windows": [len(train), len(val)],
                    "config": {k: v for k, v in asdict(cfg).items() if k in LEWM_FIELDS}}
-    ckpt = out_dir / "checkpoint.pt"
-    epoch, step, history = 0, 0, []
-    state = load_training_state(ckpt, fingerprint, model, optimizer, device, f"LeWM-{variant}", log)
-    if state is not None:
-        epoch, step, history = state
-        log.info("LeWM-%s: resumed after epoch %d/%d", variant, epoch, cfg.epochs)
-    deadline = time.monotonic() + 60 * cfg.max_train_minutes if cfg.max_train_minutes > 0 else None
-    truncated = False
-    val_rows = np.random.default_rng(_seed(cfg.seed, "lewm-val")).permutation(len(val))[:cfg.val_windows or len(val)]
-    while epoch < cfg.epochs:
-        if deadline is not None and time.monotonic() > deadline:
-            log.warning("LeWM-%s: max_train_minutes reached; stopping after epoch %d/%d", variant, epoch, cfg.epochs)
-            truncated = True
-            break
-        t0 = time.perf_counter()
-        rng = np.random.default_rng(_seed(cfg.seed, "lewm", variant, epoch))
-        n = len(train)
-        rows = rng.choice(n, size=steps_per_epoch * cfg.batch_size, replace=steps_per_epoch * cfg.batch_size > n)
-        gen = torch.Generator().manual_seed(_seed(cfg.seed, "lewm", variant, epoch, "sigreg"))
-        torch.manual_seed(_seed(cfg.seed, "lewm", variant, epoch, "torch"))
-        objective.train()
-        sums: dict[str, float] = {}
-        bar = tqdm(range(steps_per_epoch), desc=f"LeWM-{variant} {epoch + 1}/{cfg.epochs}", leave=False,
-                   disable=not cfg.progress)
-        for i in bar:
-            f = lr_factor(step, total, cfg.warmup_frac, cfg.min_lr_frac)
-            for g in optimizer.param_groups:
-                g["lr"] = cfg.lr * f
-            pixels, actions = train.batch(rows[i * cfg.batch_size:(i + 1) * cfg.batch_size])
-            out = objective(pixels.to(device), actions, gen)
-            optimizer.zero_grad(set_to_none=True)
-            out["loss"].backward()
-            if cfg.grad_clip > 0:
-                nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
-            optimizer.step()
-            step += 1
-            for k, v in out.items():
-                sums[k] = sums.get(k, 0.0) + float(v.detach())
-            if i % 10 == 0:
-                bar.set_postfix(loss=f"{sums['loss'] / (i + 1):.3f}", tf=f"{sums['tf'] / (i + 1):.4f}")
-        train_stats = {k: v / steps_per_epoch for k, v in sums.items()}
-        val_stats = _validate(objective, val, val_rows, cfg, device)
-        epoch += 1
-        history.append({"epoch": epoch, "step": step, "seconds": round(time.perf_counter() - t0, 2),
-                        "train": train_stats, "val": val_stats})
-        log.info("LeWM-%s epoch %d/%d: train loss %.4f (tf %.4f sig %.3f) | val tf %.4f / copy %.4f, sig %.3f, "
-                 "emb std %.3f  %.0fs", variant, epoch, cfg.epochs, train_stats["loss"], train_stats["tf"],
-                 train_stats["sig"], val_stats["tf"], val_stats["tf_copy"], val_stats["sig"], val_stats["emb_std"],
-                 history[-1]["seconds"])
-        save_training_state(ckpt, fingerprint, model, optimizer, epoch, step, history)
-        if stop_after_epoch is not None and epoch >= stop_after_epoch:
-            break
-    complete = epoch >= cfg.epochs or truncated
-    io.write_json(out_dir / "history.json", {"variant": variant, "epochs": cfg.epochs, "history": history,
-                                             "truncated": truncated, "steps_per_epoch": steps_per_epoch,
-                                             "windows_per_epoch": steps_per_epoch * cfg.batch_size,
-                                             "train_windows": len(train), "val_windows": len(val_rows)})
+    groups = param_groups(model.named_parameters(), cfg.weight_decay, no_decay=("pos", "token"))
+    trainer = Trainer(f"LeWM-{variant}", model, train, val, cfg, cfg.epochs, out_dir, device, fingerprint, groups,
+                      tag=("lewm", variant), val_tag=("lewm-val",), val_seed=("lewm-val", "sigreg"), full_batches=True,
+                      logger=log)
+    history = trainer.run(lambda batch, generator, step: objective(*batch, generator), stop_after_epoch)
+    trainer.write_history(variant=variant, train_windows=len(train), val_windows=len(trainer.val_rows))
     model_path = out_dir / "model.pt"
-    if complete:
-        model.save(model_path, epochs=epoch, truncated=truncated)
-    return {"model": model.eval(), "history": history, "truncated": truncated, "model_path": model_path,
-            "complete": complete}
-
-
-@torch.no_grad()
-def _validate(objective: LeWMObjective, val: PixelWindows, rows: np.ndarray, cfg: LatentAblationConfig,
-              device) -> dict:
-    """Mean losses over the held-out windows `rows` (eval mode: BatchNorm running statistics)."""
-    objective.eval()
-    gen = torch.Generator().manual_seed(_seed(cfg.seed, "lewm-val", "sigreg"))
-    sums, count = {}, 0
-    for lo in range(0, len(rows), cfg.batch_size):
-        part = rows[lo:lo + cfg.batch_size]
-        if len(part) < 2:
-            continue
-        pixels, actions = val.batch(part)
-        out = objective(pixels.to(device), actions, gen)
-        for k, v in out.items():
-            sums[k] = sums.get(k, 0.0) + float(v) * len(part)
-        count += len(part)
-    objective.train()
-    return {k: v / max(count, 1) for k, v in sums.items()}
+    if trainer.complete:
+        model.save(model_path, epochs=trainer.epoch, truncated=trainer.truncated)
+    return {"model": model.eval(), "history": history, "truncated": trainer.truncated, "model_path": model_path,
+            "complete": trainer.complete}
