@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import torch
 
+from socialwm.device import resolve_device
 from socialwm.encoders.base import FrozenEncoder
 from socialwm.encoders.config import EncoderConfig
 from socialwm.encoders.dinov2 import DinoV2ViTS14Encoder
@@ -13,15 +14,6 @@ ENCODERS = {
     "dinov2_vits14": lambda cfg: DinoV2ViTS14Encoder(tokens=cfg.tokens, image_size=cfg.image_size,
                                                      checkpoint=cfg.dinov2_checkpoint),
 }
-
-
-def resolve_device(device: str) -> torch.device:
-    """'auto' -> cuda when available else cpu; 'cuda' without a GPU is an error."""
-    if device == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if device == "cuda" and not torch.cuda.is_available():
-        raise RuntimeError("encoder.device: cuda requested but torch sees no CUDA device; use auto or cpu")
-    return torch.device(device)
 
 
 def make_encoder(cfg: EncoderConfig, device: str | torch.device | None = None) -> FrozenEncoder:

@@ -77,8 +77,9 @@ def run_latent_ablation(collect_dir, cache_dir, out_dir, cfg: LatentAblationConf
     the on-the-fly DINOv2 rows and their checkpoint path); action_low / action_high: the robot's
     command bounds (fwd, lat [m], yaw [rad]) for the LeWM predictor's action normaliser.
     Returns {row: metrics} in the paper's row order (LeWM, DINOv2, then the cache's encoder)."""
+    from socialwm.device import resolve_device
     from socialwm.encoders.dinov2 import MissingCheckpointError
-    from socialwm.encoders.registry import make_encoder, resolve_device
+    from socialwm.encoders.registry import make_encoder
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
