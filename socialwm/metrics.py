@@ -192,7 +192,8 @@ def _percentile_ci(values: np.ndarray, idx: np.ndarray, alpha: float) -> np.ndar
     return np.clip(ci, values.min(axis=0)[:, None], values.max(axis=0)[:, None])
 
 
-def bootstrap_ci(values: Sequence[float], n_boot: int = 1000, seed: int = 0, alpha: float = 0.05) -> tuple[float, float]:
+def bootstrap_ci(values: Sequence[float], n_boot: int = 1000, seed: int = 0,
+                 alpha: float = 0.05) -> tuple[float, float]:
     """Percentile bootstrap (1 - alpha) interval [lo, hi] of the mean of values (n,), over episodes."""
     values = np.asarray(values, dtype=np.float64)
     if values.ndim != 1 or values.size == 0:

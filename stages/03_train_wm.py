@@ -39,8 +39,9 @@ with pipeline.stage("train_wm") as run:
         diagnostics[variant], arrays[variant] = run_diagnostic(model, val_shards, cfg.diag_conflict_radius_m,
                                                                cfg.diag_max_episodes, device, n_boot=cfg.diag_bootstrap)
         io.write_json(run.out_dir / variant / "diagnostic.json", diagnostics[variant])
-        run.log.info("%s: AUROC all %s, imagined %s, 1-step MSE ratio %s", variant, diagnostics[variant]["auroc"]["all"],
-                     diagnostics[variant]["imagined"]["auroc_all_steps"], diagnostics[variant]["prediction_mse"]["ratio_one_step"])
+        run.log.info("%s: AUROC all %s, imagined %s, 1-step MSE ratio %s", variant,
+                     diagnostics[variant]["auroc"]["all"], diagnostics[variant]["imagined"]["auroc_all_steps"],
+                     diagnostics[variant]["prediction_mse"]["ratio_one_step"])
     main = "social_wm" if "social_wm" in diagnostics else cfg.variants[0]
     summary = {**diagnostics[main], "variant": main,
                "variants": {v: {"auroc": d["auroc"], "imagined_auroc": d["imagined"]["auroc_all_steps"]}
@@ -53,7 +54,8 @@ with pipeline.stage("train_wm") as run:
                 "epochs": f"{cfg.pretrain_epochs} pretrain + {cfg.joint_epochs} joint per variant",
                 "windows per epoch": cfg.windows_per_epoch or "all",
                 "batch / lr / id_lr_mult": f"{cfg.batch_size} / {cfg.lr} / {cfg.id_lr_mult}",
-                "loss weights tf / ol / sig / id": f"{cfg.lambda_tf} / {cfg.lambda_ol} / {cfg.lambda_sig} / {cfg.lambda_id}",
+                "loss weights tf / ol / sig / id":
+                    f"{cfg.lambda_tf} / {cfg.lambda_ol} / {cfg.lambda_sig} / {cfg.lambda_id}",
                 "training wall time [s]": round(train_s, 1), "machine": pipeline.machine_description()}
     write_report(run.report_dir, run.profile, histories, diagnostics, arrays, settings)
     run.summary(auroc=summary["auroc"]["all"], imagined_auroc=summary["imagined"]["auroc_all_steps"],

@@ -23,7 +23,8 @@ with pipeline.stage("train_cvae") as run:
     cvae_cfg, cfg, robot = run.params["cvae"], run.params["train_cvae"], run.params["sim"].robot
     bounds = (robot.action_low, robot.action_high)
     wm_path = run.artifact("train_wm", "social_wm", "model.pt")
-    result = train_cvae(run.artifact("collect"), run.artifact("encode_cache"), wm_path, run.out_dir, cvae_cfg, cfg, bounds)
+    result = train_cvae(run.artifact("collect"), run.artifact("encode_cache"), wm_path, run.out_dir, cvae_cfg, cfg,
+                        bounds)
     if not result["complete"]:
         raise ValueError("train_cvae: training did not finish; rerun to resume")
     ev, wm_cfg = result["evaluation"], run.params["world_model"]

@@ -32,7 +32,8 @@ def main():  # guarded: the evaluation's worker processes (spawn) import this fi
             results["transfer/final_position"] = experiment.run_goal(setup, "final_position", "transfer", methods, tau)
         path = run.out_dir / "summary.json"
         previous = io.read_json(path, "stage summary") if path.exists() else {}
-        io.write_json(path, {"tau": tau["tau"], "results": {**previous.get("results", {}), **experiment.summary(results)}})
+        io.write_json(path, {"tau": tau["tau"],
+                             "results": {**previous.get("results", {}), **experiment.summary(results)}})
         social = results.get("final_position", {}).get("social_wm")
         astar = results.get("final_position", {}).get("astar")
         if social and astar:

@@ -30,7 +30,8 @@ LOW_T, HIGH_T = torch.tensor(LOW, dtype=torch.float32), torch.tensor(HIGH, dtype
 @pytest.fixture(scope="module")
 def data(tmp_path_factory):
     root = tmp_path_factory.mktemp("cvae")
-    collect_dir, cache_dir = write_synthetic(root, train_episodes=40, val_episodes=8, frames=24, tokens=4, dim=24, seed=2)
+    collect_dir, cache_dir = write_synthetic(root, train_episodes=40, val_episodes=8, frames=24, tokens=4, dim=24,
+                                             seed=2)
     torch.manual_seed(0)
     WorldModel(WM, token_dim=24, cache_tokens=4, action_low=LOW, action_high=HIGH).save(root / "wm.pt")
     return collect_dir, cache_dir, root / "wm.pt"
@@ -75,7 +76,8 @@ def test_samples_have_the_planners_shape_and_stay_inside_the_action_bounds():
     assert ((s == LOW_T) | (s == HIGH_T)).any()                 # clipped, not squashed away from the bounds
     gen = lambda: torch.Generator().manual_seed(3)
     with_mode = model.sample(z, a_hist, k=8, include_mean=True, generator=gen())
-    mode = model.actions.denormalize(model.decode(torch.zeros(6, SMALL.latent_dim), model.condition(z, a_hist)).clamp(-1, 1))
+    mode = model.actions.denormalize(model.decode(torch.zeros(6, SMALL.latent_dim),
+                                                  model.condition(z, a_hist)).clamp(-1, 1))
     assert torch.allclose(with_mode[:, 0], mode, atol=1e-6)
     assert torch.equal(model.sample(z, a_hist, 8, generator=gen()), model.sample(z, a_hist, 8, generator=gen()))
     # episode start: a short history is the same as a NaN-padded one
@@ -134,7 +136,8 @@ def test_contexts_pad_the_history_at_the_episode_start_and_never_cross_an_episod
     assert torch.isnan(b["a_hist"]).all()                      # nothing before the first frame
     k, t, _ = ctx.index[first[0] + 1]
     b = ctx.batch(np.array([first[0] + 1]))
-    assert torch.isnan(b["a_hist"][0, 0]).all() and torch.equal(b["a_hist"][0, 1], torch.from_numpy(shards[k].nominal[t - 1]))
+    assert (torch.isnan(b["a_hist"][0, 0]).all()
+            and torch.equal(b["a_hist"][0, 1], torch.from_numpy(shards[k].nominal[t - 1])))
     assert torch.equal(b["chunk"][0], torch.from_numpy(shards[k].nominal[t:t + 3]))
 
 

@@ -35,13 +35,15 @@ LOW_T, HIGH_T = torch.tensor(LOW, dtype=torch.float32), torch.tensor(HIGH, dtype
 
 
 def _policy(h=4, cfg=TINY, history_len=3):
-    return DiffusionPolicy(cfg, tokens=4, dim=16, history_len=history_len, horizon_len=h, action_low=LOW, action_high=HIGH)
+    return DiffusionPolicy(cfg, tokens=4, dim=16, history_len=history_len, horizon_len=h, action_low=LOW,
+                           action_high=HIGH)
 
 
 @pytest.fixture(scope="module")
 def data(tmp_path_factory):
     root = tmp_path_factory.mktemp("diffusion")
-    collect_dir, cache_dir = write_synthetic(root, train_episodes=16, val_episodes=4, frames=24, tokens=4, dim=24, seed=2)
+    collect_dir, cache_dir = write_synthetic(root, train_episodes=16, val_episodes=4, frames=24, tokens=4, dim=24,
+                                             seed=2)
     torch.manual_seed(0)
     WorldModel(WM, token_dim=24, cache_tokens=4, action_low=LOW, action_high=HIGH).save(root / "wm.pt")
     return collect_dir, cache_dir, root / "wm.pt"

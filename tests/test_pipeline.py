@@ -55,7 +55,7 @@ def test_chain_writes_the_contracted_artifacts(chain):
     for name, names in rows.items():
         table = json.loads((a / "ablations" / f"{name}.json").read_text())
         assert set(table) == names and all(rates <= set(m) for m in table.values())
-        n = "2 (image goals) / 3 (position goals)" if name == "goals" else 2      # planners, realizable_id: image_subgoal
+        n = "2 (image goals) / 3 (position goals)" if name == "goals" else 2  # planners, realizable_id: image_subgoal
         assert json.loads((a / "ablations" / f"{name}.meta.json").read_text())["episodes"] == n
     planners = json.loads((a / "ablations" / "planners.json").read_text())
     stage06 = json.loads((a / "eval" / "image_subgoal" / "social_wm" / "metrics.json").read_text())
@@ -120,7 +120,7 @@ def test_a_missing_input_is_one_line_naming_the_file(tmp_path):
                            "--artifacts", str(tmp_path / "a"), "--reports", str(tmp_path / "r")],
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 2
-    lines = [l for l in proc.stderr.splitlines() if l.startswith("error:")]
+    lines = [line for line in proc.stderr.splitlines() if line.startswith("error:")]
     assert len(lines) == 1 and "shards.json" in lines[0], proc.stderr
 
 
@@ -173,8 +173,8 @@ def test_a_stage_reads_only_the_params_sections_of_its_stamp():
 
 
 def makefile_var(name: str) -> list[str]:
-    line = next(l for l in (ROOT / "Makefile").read_text().splitlines() if l.startswith(f"{name} ") or
-                l.startswith(f"{name}:"))
+    line = next(ln for ln in (ROOT / "Makefile").read_text().splitlines() if ln.startswith(f"{name} ") or
+                ln.startswith(f"{name}:"))
     return line.split("=" if ":=" in line else ":", 1)[1].split()
 
 

@@ -22,8 +22,9 @@ from socialwm.report.readme import SEP, build_report
 ROOT = Path(__file__).resolve().parent.parent
 PARAMS = load_params(ROOT / "params.yaml", "test")
 NEEDED = ("collect/stats.json", "encode_cache/manifest.json", "train_wm/diagnostic.json", "train_wm/social_wm/model.pt",
-          "train_cvae/summary.json", "eval/final_position/social_wm/metrics.json", "eval/final_image/social_wm/metrics.json",
-          "eval/image_subgoal/social_wm/metrics.json", "eval/position_subgoal/social_wm/metrics.json",
+          "train_cvae/summary.json", "eval/final_position/social_wm/metrics.json",
+          "eval/final_image/social_wm/metrics.json", "eval/image_subgoal/social_wm/metrics.json",
+          "eval/position_subgoal/social_wm/metrics.json",
           "eval_transfer/final_position/social_wm/metrics.json")
 FAST = ReportConfig(videos=1, video_max_frames=12, video_size_px=160, figure_dpi=50, qualitative_examples=1)
 BARE = ReportConfig(videos=0, qualitative_examples=0, figure_dpi=40)
@@ -175,13 +176,14 @@ def test_ablation_files_render_in_their_tables(tree, tmp_path):
         return {"episodes": 7, "SR": sr, "SPL": 0.1, "PSC": 0.9, "H-Coll": 0.2, "timeout": 0.3,
                 "ci95": {k: [0.0, 1.0] for k in ("SR", "SPL", "PSC", "H-Coll", "timeout")},
                 "latency_ms": {"median": 12.5, "p95": 20.0}}
-    (abl / "planners.json").write_text(json.dumps({"MPC": rates(0.11), "CVAE": rates(0.22), "Diffusion Policy": rates(0.33)}))
-    (abl / "planners.meta.json").write_text(json.dumps({"goal": "image_subgoal", "episodes": 7, "settings": {"mpc_iters": 3},
-                                                        "notes": ["a fake note"]}))
+    (abl / "planners.json").write_text(json.dumps({"MPC": rates(0.11), "CVAE": rates(0.22),
+                                                   "Diffusion Policy": rates(0.33)}))
+    (abl / "planners.meta.json").write_text(json.dumps({"goal": "image_subgoal", "episodes": 7,
+                                                        "settings": {"mpc_iters": 3}, "notes": ["a fake note"]}))
     (abl / "realizable_id.json").write_text(json.dumps({"Latent WM": rates(0.44), "+ Realizable ID": rates(0.55),
                                                         "Social-WM": rates(0.66)}))
-    (abl / "goals.json").write_text(json.dumps({n: rates(0.77) for n in ("Final Image", "Image Subgoal", "Final Position",
-                                                                         "Position Subgoal")}))
+    (abl / "goals.json").write_text(json.dumps({n: rates(0.77) for n in ("Final Image", "Image Subgoal",
+                                                                         "Final Position", "Position Subgoal")}))
     lat = {"R2_x": 0.5, "R2_y": 0.25, "R2_yaw": 0.75, "err_at_min_m": 0.4, "regret_m": 0.1,
            "ci95": {"R2_x": [0.4, 0.6]}, "n_pairs": 10, "n_goals": 3}
     (abl / "latent.json").write_text(json.dumps({"EfficientNet-Lite0-Patch": lat, "LeWM-CLS": lat}))
@@ -191,8 +193,8 @@ def test_ablation_files_render_in_their_tables(tree, tmp_path):
     assert plan["SR %"] == "33.0 [0.0, 100.0]" and plan["latency ms (median / p95)"] == "12.5 / 20.0"
     assert plan["paper: latency ms"] == "126"
     assert "a fake note" in text and "mpc_iters = 3" in text
-    assert row(tabs['Realizable-action learning (paper Table "realizable-action learning")'], "+ Realizable ID")["SR %"] \
-        == "55.0 [0.0, 100.0]"
+    assert row(tabs['Realizable-action learning (paper Table "realizable-action learning")'],
+               "+ Realizable ID")["SR %"] == "55.0 [0.0, 100.0]"
     assert row(tabs['Goal settings (paper Table "goal settings")'], "Final Position")["SR %"] == "77.0 [0.0, 100.0]"
     latent = tabs['Latent representation (paper Table "latent representation")']
     eff = row(latent, "EfficientNet-Lite0-Patch")

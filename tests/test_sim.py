@@ -229,7 +229,7 @@ def test_route_follower_reaches_goal_without_humans():
         for ep in range(5):
             info = core.reset(rng, scene_index=ep)
             follower.reset()
-            for t in range(500):
+            for t in range(500):  # noqa: B007 - t is read after the loop (the step count)
                 info, _, term, trunc = core.step(follower.act(info))
                 if term or trunc:
                     break

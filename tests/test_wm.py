@@ -49,12 +49,14 @@ def _episode(rng, frames, n_humans, gate_m):
         c, s = np.cos(pose[2]), np.sin(pose[2])
         step_xy = np.array([c * a[0] - s * a[1], s * a[0] + c * a[1]])
         nxt = pose[:2] + step_xy
-        cut = bool(n_humans) and bool((np.linalg.norm(humans - nxt, axis=1) < gate_m).any()) and np.abs(a[:2]).sum() > 1e-3
+        cut = (bool(n_humans) and bool((np.linalg.norm(humans - nxt, axis=1) < gate_m).any())
+               and np.abs(a[:2]).sum() > 1e-3)
         r = a.copy()
         if cut:
             r[:2] = 0.0
             step_xy = np.zeros(2)
-        pose = np.array([*(np.clip(pose[:2] + step_xy, 0.5, 9.5)), np.arctan2(np.sin(pose[2] + a[2]), np.cos(pose[2] + a[2]))])
+        pose = np.array([*(np.clip(pose[:2] + step_xy, 0.5, 9.5)),
+                         np.arctan2(np.sin(pose[2] + a[2]), np.cos(pose[2] + a[2]))])
         nominal.append(a), realized.append(r), blocked.append(cut)
         humans = np.clip(humans + h_vel, 0.5, 9.5)
     return (np.array(robot), np.array(nominal), np.array(realized), np.array(blocked), np.array(hum))
@@ -104,7 +106,7 @@ def write_synthetic(root, train_episodes=12, val_episodes=6, frames=24, tokens=4
             ep_start = np.concatenate([[0], np.cumsum([len(e[0]) for e in eps])])
             for i, e in enumerate(eps):
                 humans[ep_start[i]:ep_start[i + 1], :e[4].shape[1]] = e[4]
-            cat = lambda j: np.concatenate([e[j] for e in eps]).astype(np.float32)
+            cat = lambda j, eps=eps: np.concatenate([e[j] for e in eps]).astype(np.float32)
             has_next = np.ones(f_tot, bool)
             has_next[ep_start[1:] - 1] = False
             name = f"shards/shard_{k:05d}.npz"
@@ -115,10 +117,12 @@ def write_synthetic(root, train_episodes=12, val_episodes=6, frames=24, tokens=4
             feats = np.concatenate([_features(e[0], e[4], tokens, dim, proj, fourier) for e in eps])
             np.save(root / "encode_cache" / "tokens" / f"shard_{k:05d}.npy", feats)
             np.save(root / "encode_cache" / "global" / f"shard_{k:05d}.npy", feats.mean(1).astype(np.float16))
-            entries.append({"file": name, "split": split, "episodes": len(eps), "frames": int(f_tot), "sha256": f"syn{k}"})
+            entries.append({"file": name, "split": split, "episodes": len(eps), "frames": int(f_tot),
+                            "sha256": f"syn{k}"})
             cache_entries.append({"file": f"tokens/shard_{k:05d}.npy", "global_file": f"global/shard_{k:05d}.npy",
-                                  "frames": int(f_tot), "frame_start": start, "source": name, "source_sha256": f"syn{k}",
-                                  "episodes": len(eps), "ep_frame_start": ep_start.tolist()})
+                                  "frames": int(f_tot), "frame_start": start, "source": name,
+                                  "source_sha256": f"syn{k}", "episodes": len(eps),
+                                  "ep_frame_start": ep_start.tolist()})
             ep_id, start, k = ep_id + len(eps), start + f_tot, k + 1
     (root / "collect" / "shards.json").write_text(json.dumps({"shards": entries}))
     manifest = {"encoder": "synthetic", "weights": {"file": "none", "sha256": "0" * 64}, "frames": start,
@@ -244,7 +248,8 @@ def test_interrupted_and_resumed_training_ends_where_an_uninterrupted_run_does(d
     straight = train_world_models(*data, tmp_path / "a", TINY, cfg, LOW, HIGH)
     first = train_world_models(*data, tmp_path / "b", TINY, cfg, LOW, HIGH, stop_after_epoch=1)
     assert not first["pretrain"]["complete"]
-    second = train_world_models(*data, tmp_path / "b", TINY, cfg, LOW, HIGH, stop_after_epoch=1)  # pretrain done, variants stop
+    second = train_world_models(*data, tmp_path / "b", TINY, cfg, LOW, HIGH,
+                                stop_after_epoch=1)  # pretrain done, variants stop
     assert second["pretrain"]["complete"] and not second["latent_wm"]["complete"]
     resumed = train_world_models(*data, tmp_path / "b", TINY, cfg, LOW, HIGH)
     for variant in ("latent_wm", "social_wm"):

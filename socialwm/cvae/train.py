@@ -128,7 +128,8 @@ def evaluate(model: CVAE, wm: WorldModel, contexts: Contexts, rows: np.ndarray, 
         "kl": float(sum(kl_dims)), "active_latent_dims": int(sum(v > 0.01 for v in kl_dims)),
         "diversity_pairwise_l2": mean_of["pairwise_l2"],
         "sample_l1": mean_of["sample_l1"], "best_of_k_l1": mean_of["best_l1"], "mode_l1": mean_of["mode_l1"],
-        "min_ade_m": mean_of["min_ade"], "min_fde_m": mean_of["min_fde"], "endpoint_spread_m": mean_of["endpoint_spread"],
+        "min_ade_m": mean_of["min_ade"], "min_fde_m": mean_of["min_fde"],
+        "endpoint_spread_m": mean_of["endpoint_spread"],
     }
     return numbers, examples
 
@@ -137,7 +138,8 @@ def evaluate(model: CVAE, wm: WorldModel, contexts: Contexts, rows: np.ndarray, 
 # the stage's entry point
 # ------------------------------------------------------------------------------------------
 def fit_on_frozen_latents(kind: str, collect_dir, cache_dir, wm_path, out_dir, model_cfg, cfg, build, finish,
-                          action_bounds=None, stop_after_epoch: int | None = None, logger: logging.Logger | None = None) -> dict:
+                          action_bounds=None, stop_after_epoch: int | None = None,
+                          logger: logging.Logger | None = None) -> dict:
     """What training a proposer on the frozen world model's latents takes, whichever the proposer (the
     CVAE here, the Diffusion Policy in socialwm.diffusion.train): the frozen world model (its action
     bounds checked against `action_bounds`) and the contexts of both splits, with clear errors; the
@@ -150,14 +152,16 @@ def fit_on_frozen_latents(kind: str, collect_dir, cache_dir, wm_path, out_dir, m
     with torch_threads(cfg.num_threads):
         wm = load_frozen_world_model(wm_path, device, action_bounds)
         T, H = wm.cfg.history_len, wm.cfg.horizon_len
-        train_shards, val_shards = open_split(collect_dir, cache_dir, "train"), open_split(collect_dir, cache_dir, "val")
+        train_shards, val_shards = (open_split(collect_dir, cache_dir, "train"),
+                                    open_split(collect_dir, cache_dir, "val"))
         m_c, c = cache_shape(train_shards)
         if (m_c, c) != (wm.cache_tokens, wm.token_dim):
             raise CheckpointError(f"{wm_path}: the world model reads {wm.cache_tokens} x {wm.token_dim} cached tokens, "
                                   f"the encode cache holds {m_c} x {c}; rerun stage 03 (make train_wm)")
         train_c, val_c = Contexts(train_shards, T, H), Contexts(val_shards, T, H)
         if len(train_c) == 0 or len(val_c) == 0:
-            raise ValueError(f"no contexts with a complete H={H}-step chunk in the {'train' if len(train_c) == 0 else 'val'} "
+            raise ValueError(f"no contexts with a complete H={H}-step chunk in the "
+                             f"{'train' if len(train_c) == 0 else 'val'} "
                              f"episodes; lower world_model.horizon_len or collect longer episodes")
         logger.info("train_%s: %d train / %d val contexts, T=%d (history %d actions), H=%d, z %d x %d, device %s",
                     kind, len(train_c), len(val_c), T, T - 1, H, wm.cfg.tokens, wm.cfg.dim, device)
@@ -197,7 +201,8 @@ def train_cvae(collect_dir, cache_dir, wm_path, out_dir, cvae_cfg: CVAEConfig, t
 
     def build(wm, train_c, val_c, device, fingerprint):
         T, H = wm.cfg.history_len, wm.cfg.horizon_len
-        model = CVAE(cvae_cfg, wm.cfg.tokens, wm.cfg.dim, T, H, wm.actions.low.tolist(), wm.actions.high.tolist()).to(device)
+        model = CVAE(cvae_cfg, wm.cfg.tokens, wm.cfg.dim, T, H, wm.actions.low.tolist(),
+                     wm.actions.high.tolist()).to(device)
         trainer = Trainer("train_cvae", model, train_c, val_c, cfg, cfg.epochs, out_dir, device, fingerprint,
                           param_groups(model.named_parameters(), cfg.weight_decay), tag=("cvae",),
                           val_tag=("cvae", "val"), val_seed=("cvae", "val", "torch"))

@@ -53,13 +53,15 @@ class DiffusionConfig:
         if not self.channels or any(c < 1 for c in self.channels) or len(self.channels) > 6:
             raise ValueError(f"DiffusionConfig.channels={self.channels}: 1 to 6 positive widths, e.g. (64, 128)")
         if any(c % self.n_groups for c in self.channels):
-            raise ValueError(f"DiffusionConfig.n_groups={self.n_groups}: must divide every width of channels={self.channels}")
+            raise ValueError(f"DiffusionConfig.n_groups={self.n_groups}: "
+                             f"must divide every width of channels={self.channels}")
         if self.kernel_size % 2 == 0:
             raise ValueError(f"DiffusionConfig.kernel_size={self.kernel_size}: must be odd (same-length convolutions)")
         if self.time_emb_dim % 2:
             raise ValueError(f"DiffusionConfig.time_emb_dim={self.time_emb_dim}: must be even (sin + cos halves)")
         if self.inference_steps > self.train_steps:
-            raise ValueError(f"DiffusionConfig.inference_steps={self.inference_steps}: must be <= train_steps={self.train_steps}")
+            raise ValueError(f"DiffusionConfig.inference_steps={self.inference_steps}: "
+                             f"must be <= train_steps={self.train_steps}")
 
 
 @dataclass(frozen=True)

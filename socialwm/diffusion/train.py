@@ -98,9 +98,9 @@ def evaluate(model: DiffusionPolicy, wm: WorldModel, contexts: Contexts, rows: n
 # ------------------------------------------------------------------------------------------
 # the entry point (a stage calls it)
 # ------------------------------------------------------------------------------------------
-def train_diffusion(collect_dir, cache_dir, wm_path, out_dir, diff_cfg: DiffusionConfig, train_cfg: TrainDiffusionConfig,
-                    action_bounds=None, stop_after_epoch: int | None = None, progress: bool | None = None,
-                    log: logging.Logger | None = None) -> dict:
+def train_diffusion(collect_dir, cache_dir, wm_path, out_dir, diff_cfg: DiffusionConfig,
+                    train_cfg: TrainDiffusionConfig, action_bounds=None, stop_after_epoch: int | None = None,
+                    progress: bool | None = None, log: logging.Logger | None = None) -> dict:
     """Train the Diffusion Policy proposer on the frozen world model at `wm_path`, then evaluate it on the val split.
 
     T (history) and H (chunk length) are the world model's history_len / horizon_len. action_bounds:
@@ -119,7 +119,8 @@ def train_diffusion(collect_dir, cache_dir, wm_path, out_dir, diff_cfg: Diffusio
                                 wm.actions.high.tolist()).to(device)
         trainer = Trainer("train_diffusion", model, train_c, val_c, cfg, cfg.epochs, out_dir, device, fingerprint,
                           param_groups(model.named_parameters(), cfg.weight_decay), tag=("diffusion",),
-                          val_tag=("cvae", "val"), val_seed=("diffusion", "val"), generator_device=device, logger=logger)
+                          val_tag=("cvae", "val"), val_seed=("diffusion", "val"), generator_device=device,
+                          logger=logger)
 
         def loss(batch, generator, step):  # training noise from torch's seeded stream, held-out noise fixed
             return model(frozen_latents(wm, batch), batch["a_hist"], batch["chunk"],
@@ -128,7 +129,8 @@ def train_diffusion(collect_dir, cache_dir, wm_path, out_dir, diff_cfg: Diffusio
         return model, trainer, loss
 
     def finish(result, model, wm, train_c, val_c, trainer, device):
-        ev, result["examples"] = evaluate(model, wm, val_c, trainer.val_rows, cfg.eval_k, cfg.batch_size, cfg.seed, device)
+        ev, result["examples"] = evaluate(model, wm, val_c, trainer.val_rows, cfg.eval_k, cfg.batch_size, cfg.seed,
+                                          device)
         result["evaluation"] = ev
         history = result["history"]
         last = history[-1]["val"] if history else {}

@@ -115,7 +115,8 @@ class LatentAblationConfig(TrainingConfig):
         name = type(self).__name__
         for v in self.lewm_variants:
             if v not in LEWM_VARIANTS:
-                raise ValueError(f"{name}.lewm_variants: unknown variant {v!r} (choose from {', '.join(LEWM_VARIANTS)})")
+                raise ValueError(f"{name}.lewm_variants: unknown variant {v!r} "
+                                 f"(choose from {', '.join(LEWM_VARIANTS)})")
         if len(set(self.lewm_variants)) != len(self.lewm_variants):
             raise ValueError(f"{name}.lewm_variants lists a variant twice")
         if self.image_size % self.patch_size:

@@ -8,8 +8,9 @@ Pose decodability: pairs (i, i+g) of frames of one episode, g in pair_gaps. Targ
 from frame i to frame i+g in frame i's body frame, (dx [m] forward, dy [m] left, dyaw [rad]
 wrapped to (-pi, pi]). Probe: ridge regression on standardised pair features ('concat' =
 [z_i, z_j] by default), fitted on train-split pairs, alpha per component by k-fold
-cross-validation whose folds hold out whole train scenes (as the val split's scenes are unseen); R^2 per component on val-split pairs (val scenes are disjoint from
-train's), with a 95% percentile-bootstrap interval over val pairs.
+cross-validation whose folds hold out whole train scenes (as the val split's scenes are unseen);
+R^2 per component on val-split pairs (val scenes are disjoint from train's), with a 95%
+percentile-bootstrap interval over val pairs.
 
 Goal ranking: for each goal frame (val split) a fixed set of candidate frames; the latent goal
 cost of a candidate is minus the cosine similarity of its flattened latent to the goal's (the

@@ -73,7 +73,8 @@ def write_collect_report(stats: dict, entries: list[dict], collect_dir: Path, re
     e_idx = int(np.argmax(per_ep))
     ep = load_episode(collect_dir / first["file"], e_idx)
     picks = np.linspace(0, len(ep["frames"]) - 1, num=min(8, len(ep["frames"]))).round().astype(int)
-    strip = np.concatenate([np.pad(ep["frames"][i], ((2, 2), (2, 2), (0, 0)), constant_values=255) for i in picks], axis=1)
+    strip = np.concatenate([np.pad(ep["frames"][i], ((2, 2), (2, 2), (0, 0)), constant_values=255) for i in picks],
+                           axis=1)
     strip_png = save_image(strip, fig_dir / "collect_frames.png")
     top_png = plot_episode_topdown(
         ep, fig_dir / "collect_topdown.png",

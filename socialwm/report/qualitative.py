@@ -138,7 +138,7 @@ def imagine_window(held: HeldOut, k: int, start: int, pool: int = 0) -> dict:
     # nearest neighbours over the pool of val frames
     ep = held.episode_of(k, now)
     pool_z, pool_id = [], []
-    for j, (sj, zj) in enumerate(zip(held.shards, held.z)):
+    for j, (_, zj) in enumerate(zip(held.shards, held.z)):
         keep = np.ones(len(zj), bool)
         if j == k:
             keep[s.ep_frame_start[ep]:s.ep_frame_start[ep + 1]] = False
@@ -257,7 +257,8 @@ def comparison_figure(eval_dirs: dict[str, Path], eid: str, sim_cfg, path: Path,
         c = COLOURS.get(m, "tab:purple")
         robot, dist = log["robot"], nearest_human_distance(log["robot"], log["humans"])
         pts.append(robot[:, :2])
-        ax.plot(robot[:, 0], robot[:, 1], color=c, lw=1.8, label=f"{LABELS.get(m, m)} ({outcome(log)}, {len(robot) - 1} steps)")
+        ax.plot(robot[:, 0], robot[:, 1], color=c, lw=1.8,
+                label=f"{LABELS.get(m, m)} ({outcome(log)}, {len(robot) - 1} steps)")
         i = int(np.argmin(dist))
         ax.add_patch(pyplot.Circle(robot[i, :2], sim_cfg.robot.radius_m, color=c, alpha=0.5))
         hj = int(np.nanargmin(np.linalg.norm(log["humans"][i] - robot[i, :2], axis=-1)))
@@ -271,7 +272,8 @@ def comparison_figure(eval_dirs: dict[str, Path], eid: str, sim_cfg, path: Path,
         ax_d.plot(steps, np.minimum(dist, 6.0), color=c, lw=1.4, label=LABELS.get(m, m))
         if "fallback" in log and log["fallback"].any():
             f = np.flatnonzero(log["fallback"])
-            ax_d.plot(f, np.minimum(dist[f], 6.0), "|", color=c, ms=8, label=f"{LABELS.get(m, m)} waited (no admissible)")
+            ax_d.plot(f, np.minimum(dist[f], 6.0), "|", color=c, ms=8,
+                      label=f"{LABELS.get(m, m)} waited (no admissible)")
     ax.plot(*first["robot"][0, :2], "s", color="k", ms=5, label="start")
     ax.plot(*first["goal"], "*", color="gold", mec="k", ms=13, label="goal")
     pts = np.concatenate(pts)

@@ -81,7 +81,8 @@ def load_ablations(root: Path) -> dict[str, dict | None]:
     out = {}
     for name in ("planners", "realizable_id", "latent", "goals"):
         rows = read_optional(root / "ablations" / f"{name}.json")
-        out[name] = None if rows is None else {"rows": rows, "meta": read_optional(root / "ablations" / f"{name}.meta.json") or {}}
+        out[name] = (None if rows is None
+                     else {"rows": rows, "meta": read_optional(root / "ablations" / f"{name}.meta.json") or {}})
     return out
 
 
@@ -133,19 +134,22 @@ def main_results_tables(root: Path, methods: tuple[str, ...], transfer: bool) ->
             lines += [f"### Zero-shot transfer family (stands for {label})", "",
                       "not run: `eval.transfer_episodes` is 0 in this profile.", ""]
             continue
-        metrics = {m: read_metrics(root / base / "final_position" / m / "metrics.json", "eval_position") for m in methods}
+        metrics = {m: read_metrics(root / base / "final_position" / m / "metrics.json", "eval_position")
+                   for m in methods}
         used[family] = metrics
         rows = []
         for key, name in PAPER_MAIN_ROWS.items():
             m = metrics.get(key)
             ours = [m["episodes"], *(rate_cell(m, k) for k in RATES)] if m else \
-                (["not run"] + ["-"] * 5 if key in ("astar", "orca", "social_wm") else ["not reimplemented"] + ["-"] * 5)
+                (["not run"] + ["-"] * 5 if key in ("astar", "orca", "social_wm")
+                 else ["not reimplemented"] + ["-"] * 5)
             rows.append(([name], ours, paper_cells(pn[group][key])))
         title = ("Home family (stands for Social-HM3D; test split)" if family == "home"
                  else "Zero-shot transfer family (stands for Social-MP3D; never trained on)")
         lines += [f"### {title}", "",
                   f"Left of {SEP}: ours, this run, position goal (`final_position`), 95% bootstrap intervals over "
-                  f"episodes. Right of {SEP}: the paper's published numbers (Habitat 3.0, {label}), for reference only.", "",
+                  f"episodes. Right of {SEP}: the paper's published numbers (Habitat 3.0, {label}), "
+                  "for reference only.", "",
                   compare_table(["method"], ours_cols, cols, rows), ""]
     return lines, used
 
@@ -198,7 +202,8 @@ def planners_table(root: Path, abl: dict | None) -> list[str]:
     lines = ["Social-WM dynamics and safety evaluation fixed, the proposer / optimiser swapped; image-subgoal "
              f"setting as in the paper. Paper latency on an {pn['latency_device']}.", ""]
     lines += ([_not_run_line(root, "planners"), ""] if abl is None else [f"Ours: {_meta_line(abl['meta'])}.", ""])
-    lines += [compare_table(["planner"], ["episodes", "SR %", "SPL %", "PSC %", "H-Coll %", "latency ms (median / p95)"],
+    lines += [compare_table(["planner"],
+                            ["episodes", "SR %", "SPL %", "PSC %", "H-Coll %", "latency ms (median / p95)"],
                             ["SR %", "SPL %", "PSC %", "H-Coll %", "latency ms"], rows), ""]
     return lines + (_meta_notes(abl["meta"]) if abl else [])
 
@@ -243,15 +248,15 @@ def residual_table(diagnostic: dict) -> list[str]:
         rows.append(([name.capitalize()], [_f(frac), _f(sub.get("blocked"), 2), _f(sub.get("free"), 2), auroc],
                      [f"{res['blocked_fraction'][name]:.3f}", *paper_cells(res[name], [2, 2, 3])]))
     lines = [f"`train_wm/diagnostic.json`: {d['n_transitions']} observed transitions of {d['n_episodes']} held-out "
-             f"episodes (ours) vs 22,512 of 584 (paper). Residual = ||a - I(z_t, z_t+1 - z_t)||_xy in normalised action "
-             "units (each axis's bounds mapped to [-1, 1]; the paper does not state its units).", "",
+             f"episodes (ours) vs 22,512 of 584 (paper). Residual = ||a - I(z_t, z_t+1 - z_t)||_xy in normalised "
+             "action units (each axis's bounds mapped to [-1, 1]; the paper does not state its units).", "",
              compare_table(["subset"], ["blocked frac.", "blocked resid.", "free resid.", "AUROC"],
                            ["blocked frac.", "blocked resid.", "free resid.", "AUROC"], rows), "",
              f"ID-model MAE on free transitions: ours {_f(d['id_mae_free'])} ‖ paper: {res['id_mae_free']:.2f}. "
              f"Subsets: {d.get('subsets', 'see wm.md')}.", ""]
     if interval and interval["n_boot"]:
-        lines += [f"AUROC interval: 95% percentile bootstrap over held-out episodes ({interval['n_boot']} resamples) of "
-                  "the same residuals (stage 03, `train_wm/diagnostic.json`).", ""]
+        lines += [f"AUROC interval: 95% percentile bootstrap over held-out episodes ({interval['n_boot']} resamples) "
+                  "of the same residuals (stage 03, `train_wm/diagnostic.json`).", ""]
     if by_deficit:
         n_blocked = max(sum(r["n_blocked"] for r in by_deficit), 1)
 
@@ -299,24 +304,29 @@ def setting_section(profile: str, run: dict, stats: dict, manifest: dict, wm_cfg
                   for name, sec in timed.items()]
     total = sum(timed.values())
     stage_rows.append(["**total**", f"{total:.0f}", f"{total / 60:.1f}", ""])
-    enc = f"{manifest['encoder']} (frozen; `{manifest['weights']['file']}`, sha256 {manifest['weights']['sha256'][:12]}...)"
+    enc = (f"{manifest['encoder']} (frozen; `{manifest['weights']['file']}`, "
+           f"sha256 {manifest['weights']['sha256'][:12]}...)")
     facts = [["profile", f"`{profile}`"], ["git commit (last stage run)", f"`{run.get('git_commit', 'unknown')}`"],
-             ["machine", run.get("machine", "unknown")], ["started / finished", f"{run.get('started')} / {run.get('finished')}"],
-             ["simulator", f"2D crowd world (pymunk physics, ORCA pedestrians, ray-cast egocentric RGB {cam.width}x{cam.height}, "
-                           f"{cam.hfov_deg:g} deg FOV), procedural floorplans"],
+             ["machine", run.get("machine", "unknown")],
+             ["started / finished", f"{run.get('started')} / {run.get('finished')}"],
+             ["simulator", "2D crowd world (pymunk physics, ORCA pedestrians, ray-cast egocentric RGB "
+                           f"{cam.width}x{cam.height}, {cam.hfov_deg:g} deg FOV), procedural floorplans"],
              ["encoder", enc + f", {manifest['image_size']} px, {manifest['tokens']} tokens x {manifest['dim']} dims"],
-             ["world model", f"M={wm_cfg['tokens']} x D={wm_cfg['dim']}, {wm_cfg['layers']} layers, {wm_cfg['heads']} heads, "
-                             f"T={wm_cfg['history_len']}, H={wm_cfg['horizon_len']}; {wm_params / 1e6:.2f}M trainable parameters"],
-             ["CVAE proposer", f"{cvae.get('parameters', 0) / 1e6:.2f}M parameters, K={cvae.get('k')} in its evaluation"],
+             ["world model", f"M={wm_cfg['tokens']} x D={wm_cfg['dim']}, {wm_cfg['layers']} layers, "
+                             f"{wm_cfg['heads']} heads, T={wm_cfg['history_len']}, H={wm_cfg['horizon_len']}; "
+                             f"{wm_params / 1e6:.2f}M trainable parameters"],
+             ["CVAE proposer", f"{cvae.get('parameters', 0) / 1e6:.2f}M parameters, "
+                               f"K={cvae.get('k')} in its evaluation"],
              ["data (train + val)", f"{stats['episodes']} episodes, {stats['transitions']} transitions, "
                                     f"{100 * stats['blocked_fraction']:.1f}% blocked, {stats['scenes']} scenes"],
              ["test episodes", ", ".join(f"{k} {v}" for k, v in episodes.items())]]
     if tau:
-        facts.append(["tau (admissibility)", f"{tau['tau']:.3f} ({tau.get('rule', '?')}; chunk AUROC {_f(tau.get('auroc_chunks'))})"])
+        facts.append(["tau (admissibility)",
+                      f"{tau['tau']:.3f} ({tau.get('rule', '?')}; chunk AUROC {_f(tau.get('auroc_chunks'))})"])
     diffs = [
         f"**Simulator**: our 2D pymunk crowd world with ray-cast RGB at {cam.width}x{cam.height}, not Habitat 3.0 with "
-        "Social-HM3D / Social-MP3D scans and humanoid avatars; `home` stands for Social-HM3D, `transfer` (another floorplan "
-        "generator, textures and crowd density) for Social-MP3D.",
+        "Social-HM3D / Social-MP3D scans and humanoid avatars; `home` stands for Social-HM3D, `transfer` "
+        "(another floorplan generator, textures and crowd density) for Social-MP3D.",
         f"**Encoder**: frozen {manifest['encoder']} at {manifest['image_size']} px, not DINOv2 ViT-S/14 at 224 px "
         "(DINOv2 weights cannot be downloaded here; see docs/method.md).",
         f"**Model scale**: world model D={wm_cfg['dim']}, {wm_cfg['layers']} layers, T={wm_cfg['history_len']}, "
@@ -384,7 +394,8 @@ def read_inputs(root: Path, report_dir: Path, methods: tuple[str, ...]) -> Input
     if "social_wm" not in methods:
         raise ArtifactError("eval.methods lacks social_wm: the report needs its closed-loop runs (stage 05)")
     return Inputs(stats, manifest, diagnostic, wm_path, cvae, run, load_ablations(root),
-                  read_optional(root / "eval" / "planner_calibration.json"), read_optional(report_dir / "bench_planner.json"))
+                  read_optional(root / "eval" / "planner_calibration.json"),
+                  read_optional(report_dir / "bench_planner.json"))
 
 
 def episode_counts(root: Path, main_metrics: dict, transfer: bool) -> dict[str, int]:
@@ -597,15 +608,17 @@ def readme_lines(profile: str, root: Path, report_dir: Path, inputs: Inputs, wm,
     lines += ["## Realizable-action learning (paper Table \"realizable-action learning\")", ""] + \
         realizable_table(root, abl["realizable_id"], inputs.diagnostic)
     lines += ["## Residual diagnostic (paper Table \"residual\")", ""] + residual_table(inputs.diagnostic)
-    lines += ["## Latent representation (paper Table \"latent representation\")", ""] + latent_table(root, abl["latent"])
+    lines += ["## Latent representation (paper Table \"latent representation\")", ""] + \
+        latent_table(root, abl["latent"])
     lines += ["## Latency", "",
               "Per planning step, observation encoding included. Closed loop: measured inside the evaluation workers "
-              f"(one thread each, all cores busy). Hatched: the paper's ({eff['device']} GPU), not comparable hardware.", "",
+              f"(one thread each, all cores busy). Hatched: the paper's ({eff['device']} GPU), "
+              "not comparable hardware.", "",
               f"![latency](figures/{lat_name})", ""]
     lines += ["## Qualitative results", ""] + qual_lines
     if videos:
-        lines += ["## Videos", "", "Top-down replays of the episode logs (robot disc and heading, path so far, pedestrians "
-                  f"with their {sim_cfg.episode.collision_dist_m} m collision circles, goal star); up to "
+        lines += ["## Videos", "", "Top-down replays of the episode logs (robot disc and heading, path so far, "
+                  f"pedestrians with their {sim_cfg.episode.collision_dist_m} m collision circles, goal star); up to "
                   f"{cfg.video_max_frames} frames at {cfg.video_fps} fps, longer episodes subsampled.", ""]
         lines += [f"- {LABELS.get(v['method'], v['method'])}, `{v['episode']}` ({v['outcome']}, {v['steps']} steps): "
                   f"![{v['method']} {v['episode']}](videos/{v['file']})" for v in videos] + [""]

@@ -51,7 +51,8 @@ def roc_figure(arrays: dict[str, dict], path: Path) -> str:
     fig, ax = pyplot.subplots(figsize=(4.5, 4.2))
     for variant, arr in arrays.items():
         style = "-" if variant == "social_wm" else "--"
-        for name, mask, colour in (("all", None, "k"), ("easy", arr["easy"], "tab:green"), ("hard", arr["hard"], "tab:red")):
+        for name, mask, colour in (("all", None, "k"), ("easy", arr["easy"], "tab:green"),
+                                   ("hard", arr["hard"], "tab:red")):
             s, y = (arr["resid"], arr["blocked"]) if mask is None else (arr["resid"][mask], arr["blocked"][mask])
             if y.any() and (~y).any():
                 fpr, tpr = roc_curve(s, y)
@@ -98,7 +99,8 @@ def write_report(report_dir, profile: str, histories: dict, diagnostics: dict, a
     d = diagnostics[main]
     rows = []
     for name in ("all", "easy", "hard"):
-        sub = {"blocked": d["resid_blocked_mean"], "free": d["resid_free_mean"]} if name == "all" else d["subset_resid_mean"][name]
+        sub = ({"blocked": d["resid_blocked_mean"], "free": d["resid_free_mean"]} if name == "all"
+               else d["subset_resid_mean"][name])
         rows.append([name.capitalize(), _f(d["blocked_fraction"][name]), _f(sub["blocked"], 2), _f(sub["free"], 2),
                      _f(d["auroc"][name]), f"{PAPER['blocked_fraction'][name]:.3f}", f"{PAPER[name]['blocked']:.2f}",
                      f"{PAPER[name]['free']:.2f}", f"{PAPER[name]['auroc']:.3f}"])
@@ -128,8 +130,9 @@ def write_report(report_dir, profile: str, histories: dict, diagnostics: dict, a
         f"paper: {PAPER['id_mae_free']:.2f}); per axis in physical units: "
         + ", ".join(f"{k} {_f(v, 4)}" for k, v in d["id_mae_free_per_axis_physical"].items()) + ".", "",
         f"Imagined transitions (world-model rollouts of the nominal actions, what the planner scores): AUROC "
-        f"**{_f(d['imagined']['auroc_all_steps'])}** over all H steps, {_f(d['imagined']['auroc_first_step'])} at the first "
-        f"step; per step: " + ", ".join(_f(a) for a in d["imagined"]["auroc_per_step"]) + f" ({d['imagined']['how']}).", "",
+        f"**{_f(d['imagined']['auroc_all_steps'])}** over all H steps, "
+        f"{_f(d['imagined']['auroc_first_step'])} at the first step; per step: "
+        + ", ".join(_f(a) for a in d["imagined"]["auroc_per_step"]) + f" ({d['imagined']['how']}).", "",
         f"Latent prediction error (mean squared error per latent dimension): one step {p['one_step']:.4f} vs "
         f"copy-last {p['copy_last_one_step']:.4f} (ratio {_f(p['ratio_one_step'])}); H={p['horizon']} steps "
         f"{p['h_step']:.4f} vs copy-last {p['copy_last_h_step']:.4f} (ratio {_f(p['ratio_h_step'])}).", "",

@@ -76,8 +76,8 @@ def run_diagnostic(model: WorldModel, shards: list[Shard], conflict_radius_m: fl
     summary = {
         **_observed_summary(obs, blocked, easy, hard, episodes_seen),
         "subsets": (f"episodes ranked by the fraction of frames with a pedestrian within {conflict_radius_m} m of "
-                    f"the robot, among the {int(met.sum())} episodes that meet one; easy = bottom third, hard = top third "
-                    f"({int(easy_ep.sum())} / {int(hard_ep.sum())} episodes)"),
+                    f"the robot, among the {int(met.sum())} episodes that meet one; easy = bottom third, "
+                    f"hard = top third ({int(easy_ep.sum())} / {int(hard_ep.sum())} episodes)"),
         "units": "residual and MAE in normalised action units (each axis's bound range mapped to [-1, 1]); "
                  "id_mae_free is the mean absolute error over fwd, lat, yaw",
         "id_mae_free_per_axis_physical": {axis: _mean_or_none(obs["abs_err_phys"].reshape(-1, 3)[~blocked, i])
@@ -176,7 +176,8 @@ def _observed_summary(obs: dict, blocked: np.ndarray, easy: np.ndarray, hard: np
         "n_episodes": int(n_episodes),
         "blocked_fraction": {"all": _mean_or_none(blocked), "easy": _mean_or_none(blocked[easy]),
                              "hard": _mean_or_none(blocked[hard])},
-        "subset_resid_mean": {name: {"blocked": _mean_or_none(resid[m & blocked]), "free": _mean_or_none(resid[m & free])}
+        "subset_resid_mean": {name: {"blocked": _mean_or_none(resid[m & blocked]),
+                                     "free": _mean_or_none(resid[m & free])}
                               for name, m in (("easy", easy), ("hard", hard))},
     }
 
@@ -190,7 +191,8 @@ def _imagined_summary(img: dict, n_windows: int, T: int, H: int) -> dict:
         "auroc_per_step": [auroc(resid[step == k], blocked[step == k]) for k in range(H)],
         "resid_blocked_mean": _mean_or_none(resid[blocked]), "resid_free_mean": _mean_or_none(resid[~blocked]),
         "n_transitions": int(len(blocked)), "n_rollouts": int(n_windows),
-        "how": f"contexts of T={T} observed frames every H={H} frames of each episode, nominal actions rolled out H steps",
+        "how": f"contexts of T={T} observed frames every H={H} frames of each episode, "
+               "nominal actions rolled out H steps",
     }
 
 

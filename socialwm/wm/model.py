@@ -159,7 +159,8 @@ class Predictor(nn.Module):
         self.token_pos = nn.Parameter(torch.zeros(cfg.tokens, d))
         nn.init.normal_(self.frame_pos, std=0.02)
         nn.init.normal_(self.token_pos, std=0.02)
-        self.blocks = nn.ModuleList(Block(d, cfg.heads, cfg.mlp_ratio, cfg.dropout, self.adaln) for _ in range(cfg.layers))
+        self.blocks = nn.ModuleList(Block(d, cfg.heads, cfg.mlp_ratio, cfg.dropout, self.adaln)
+                                    for _ in range(cfg.layers))
         self.norm = nn.LayerNorm(d, elementwise_affine=not self.adaln)
         if self.adaln:
             self.final_modulation = nn.Sequential(nn.SiLU(), nn.Linear(d, 2 * d))

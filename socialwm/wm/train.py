@@ -169,8 +169,9 @@ def train_world_models(collect_dir, cache_dir, out_dir, wm_cfg: WorldModelConfig
         m_c, c = cache_shape(train_shards)
         log.info("train_wm: %d train / %d val windows of %d frames, tokens %d x %d -> %d x %d, device %s, %d rank(s)",
                  len(train_w), len(val_w), window, m_c, c, wm_cfg.tokens, wm_cfg.dim, device, world)
-        fingerprint = {"world_model": asdict(wm_cfg), "train": {k: v for k, v in asdict(cfg).items()
-                                                                if k not in ("progress", "max_train_minutes", "num_threads", "variants")},
+        fingerprint = {"world_model": asdict(wm_cfg),
+                       "train": {k: v for k, v in asdict(cfg).items()
+                                 if k not in ("progress", "max_train_minutes", "num_threads", "variants")},
                        "token_shape": [m_c, c], "windows": [len(train_w), len(val_w)], "world": world,
                        "action_bounds": [list(action_low), list(action_high)]}
 
