@@ -2,7 +2,8 @@
 
 A checkpoint is one torch file: the model's `describe()` header (architecture, shapes, normaliser
 bounds), its weights on CPU, and an `extra` dict. Writes are atomic; reads turn a missing file into
-FileNotFoundError and a corrupt or foreign one into `CheckpointError`, each one line naming the file.
+`MissingArtifactError` (a FileNotFoundError) and a corrupt or foreign one into `CheckpointError`, each
+one line naming the file.
 """
 from __future__ import annotations
 
@@ -13,13 +14,13 @@ from typing import Callable
 import torch
 
 from socialwm import io
-from socialwm.errors import ArtifactError
+from socialwm.errors import CorruptArtifactError, MissingArtifactError
 
 LOAD_ERRORS = (KeyError, RuntimeError, EOFError, TypeError, ValueError, AttributeError, OSError,
                pickle.UnpicklingError)
 
 
-class CheckpointError(ArtifactError, ValueError):
+class CheckpointError(CorruptArtifactError):
     """A missing-in-substance or corrupt checkpoint (one line, names the file)."""
 
 
@@ -39,8 +40,11 @@ def load_checkpoint(path, build: Callable[[dict], torch.nn.Module], what: str, k
     kind: the header's "kind" the file must carry (None = not checked); what: the model's name in
     the messages; missing_hint / corrupt_hint: what the user should do."""
     path = Path(path)
+    where = io.stage_of(path)
     if not path.is_file():
-        raise FileNotFoundError(f"{path}: {what} checkpoint missing; {missing_hint}")
+        err = MissingArtifactError(f"{path}: {what} checkpoint missing; {missing_hint}")
+        err.path, err.stage = path, where and where[0]
+        raise err
     try:
         payload = torch.load(path, map_location=map_location, weights_only=False)
         if kind is not None and payload.get("kind") != kind:
@@ -48,8 +52,10 @@ def load_checkpoint(path, build: Callable[[dict], torch.nn.Module], what: str, k
         model = build(payload)
         model.load_state_dict(payload["state_dict"])
     except LOAD_ERRORS as err:
-        raise CheckpointError(f"{path}: corrupt or incompatible {what} checkpoint ({type(err).__name__}: {err}); "
-                              f"{corrupt_hint}") from None
+        error = CheckpointError(f"{path}: corrupt or incompatible {what} checkpoint ({type(err).__name__}: {err}); "
+                                f"{corrupt_hint}")
+        error.path, error.stage = path, where and where[0]
+        raise error from None
     model.extra = payload.get("extra", {})
     if isinstance(map_location, (str, torch.device)):
         model = model.to(map_location)

@@ -343,29 +343,29 @@ def summarise(entries: list[dict[str, Any]]) -> dict[str, Any]:
 
 def read_shard_meta(collect_dir: str | Path) -> list[dict[str, Any]]:
     """Load shards.json, naming the missing file and the stage to run when absent."""
-    return io.read_json(Path(collect_dir) / "shards.json", "collect shard index")["shards"]
+    return io.read_json(Path(collect_dir) / "shards.json", "collect shard index", "collect", fields=("shards",))["shards"]
 
 
 def decode_jpeg_rgb(jpeg: np.ndarray, frame_offsets: np.ndarray, i: int, where: str = "") -> np.ndarray:
     """Frame i of a shard's concatenated JPEG bytes -> (H, W, 3) uint8 RGB."""
     import cv2
 
-    from socialwm.errors import ArtifactError
-
     buf = jpeg[frame_offsets[i]:frame_offsets[i + 1]]
     bgr = cv2.imdecode(buf, cv2.IMREAD_COLOR) if buf.size else None
     if bgr is None:
-        raise ArtifactError(f"{where}: frame {i} is not a decodable JPEG; rerun stage 01 (collect)")
+        raise io.artifact_error(where, f"frame {i} is not a decodable JPEG", "collect")
     return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
 
 
 def load_episode(shard_path: str | Path, e: int) -> dict[str, np.ndarray]:
     """Episode e of a shard, frames decoded to RGB uint8 (T+1,H,W,3)."""
-    with np.load(shard_path) as z:
-        s, t = z["ep_frame_start"][e], z["ep_frame_start"][e + 1]
-        jpeg, offsets = z["frames_jpeg"], z["frame_offsets"]
-        frames = np.stack([decode_jpeg_rgb(jpeg, offsets, i, str(shard_path)) for i in range(s, t)])
-        n = int(z["n_humans"][e])
-        return dict(frames=frames, robot=z["robot"][s:t], humans=z["humans"][s:t, :n],
-                    nominal=z["nominal"][s:t - 1], realized=z["realized"][s:t - 1],
-                    blocked=z["blocked"][s:t - 1], wall_contact=z["wall_contact"][s:t - 1], goal=z["goal"][e], scene=str(z["scene"][e]))
+    z = io.load_npz(shard_path, "collect shard", "collect",
+                    keys=("ep_frame_start", "frames_jpeg", "frame_offsets", "n_humans", "robot", "humans", "nominal",
+                          "realized", "blocked", "wall_contact", "goal", "scene"))
+    s, t = z["ep_frame_start"][e], z["ep_frame_start"][e + 1]
+    jpeg, offsets = z["frames_jpeg"], z["frame_offsets"]
+    frames = np.stack([decode_jpeg_rgb(jpeg, offsets, i, str(shard_path)) for i in range(s, t)])
+    n = int(z["n_humans"][e])
+    return dict(frames=frames, robot=z["robot"][s:t], humans=z["humans"][s:t, :n],
+                nominal=z["nominal"][s:t - 1], realized=z["realized"][s:t - 1],
+                blocked=z["blocked"][s:t - 1], wall_contact=z["wall_contact"][s:t - 1], goal=z["goal"][e], scene=str(z["scene"][e]))

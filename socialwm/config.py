@@ -35,23 +35,33 @@ def _section_types() -> dict[str, type]:
     return section_types()
 
 
-def _deep_merge(base: dict, override: dict, where: str) -> dict:
+def _deep_merge(base: dict, override: dict, where: str, profile: str = "", schema: Any = None) -> dict:
+    """base with `profile`'s override merged in; a key the override adds must be a field of the
+    schema (the section's dataclass at `where`), which `build` then checks with the base's keys."""
     out = dict(base)
     for key, value in override.items():
-        if key not in base:
-            _unknown(key, base.keys(), where)
-        if isinstance(value, dict) and isinstance(base[key], dict):
-            out[key] = _deep_merge(base[key], value, f"{where}.{key}")
+        fields = _fields(schema) if where else _section_types()
+        if key not in base and (fields is None or key not in fields):
+            _unknown(key, fields or base.keys(), where, profile)
+        if isinstance(value, dict) and isinstance(base.get(key), dict):
+            out[key] = _deep_merge(base[key], value, f"{where}.{key}" if where else str(key), profile,
+                                   fields.get(key) if fields else None)
         else:
             out[key] = value
     return out
 
 
-def _unknown(key: str, known, where: str):
+def _fields(schema: Any) -> dict | None:
+    """Field name -> type of a dataclass schema (None when it is not one)."""
+    return typing.get_type_hints(schema) if dataclasses.is_dataclass(schema) else None
+
+
+def _unknown(key: str, known, where: str, profile: str = ""):
     hint = difflib.get_close_matches(str(key), [str(k) for k in known], n=1)
     extra = f" (did you mean '{hint[0]}'?)" if hint else f" (known: {', '.join(map(str, known))})"
     name = f"{where}.{key}" if where else str(key)
-    raise ParamsError(f"params.yaml: unknown key '{name}'{extra}")
+    who = f"profile '{profile}' overrides unknown key" if profile else "unknown key"
+    raise ParamsError(f"params.yaml: {who} '{name}'{extra}")
 
 
 def _coerce(value: Any, typ: Any, key: str) -> Any:
@@ -136,7 +146,7 @@ def resolve_raw(path: str | Path, profile: str) -> dict:
     for section in raw:
         if section not in known:
             _unknown(section, known.keys(), "")
-    merged = _deep_merge(raw, profiles[profile] or {}, "")
+    merged = _deep_merge(raw, profiles[profile] or {}, "", profile)
     return merged
 
 

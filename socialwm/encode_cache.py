@@ -37,30 +37,18 @@ VARIANTS = ("patch", "global")  # both are written: tokens/ holds 'patch', globa
 MANIFEST = "manifest.json"
 
 
-class EncodeCacheError(ArtifactError):
-    """A missing, stale or corrupt encode-cache or collect artifact (the message names the file)."""
-
-
-# --------------------------------------------------------------------------------------------
-# small I/O helpers
-# --------------------------------------------------------------------------------------------
-def _read_json(path: Path, what: str):
-    try:
-        return io.read_json(path, what)
-    except ArtifactError as err:
-        raise EncodeCacheError(str(err)) from None
+EncodeCacheError = ArtifactError  # a missing, stale or corrupt encode-cache or collect artifact
 
 
 def read_collect_index(collect_dir) -> list[dict]:
     """collect_dir/shards.json -> list of {file, episodes, frames, sha256}."""
     path = Path(collect_dir) / "shards.json"
-    index = _read_json(path, "collect index")
+    shards = io.read_json(path, "collect index", "collect", fields=("shards",))["shards"]
     try:
-        shards = index["shards"]
         for s in shards:
             s["file"], int(s["frames"]), s["sha256"]
-    except (KeyError, TypeError) as err:
-        raise EncodeCacheError(f"collect index '{path}' lacks field {err}; rerun stage 01 (collect)") from None
+    except (KeyError, TypeError, ValueError) as err:
+        raise io.artifact_error(path, f"collect index in another format (a shard lacks {err})", "collect") from None
     return shards
 
 
@@ -95,16 +83,7 @@ def _shard_paths(out_dir: Path, collect_file: str) -> tuple[Path, Path, Path]:
 
 def _open_checked(path: Path, shape: tuple, what: str) -> np.ndarray:
     """Memory-map a cache .npy read-only; EncodeCacheError naming the file if missing or wrong."""
-    if not path.is_file():
-        raise EncodeCacheError(f"{what} '{path}' is missing; rerun stage 02 (encode_cache)")
-    try:
-        arr = np.load(path, mmap_mode="r")
-    except (ValueError, OSError, EOFError) as err:
-        raise EncodeCacheError(f"{what} '{path}' is corrupt ({err}); rerun stage 02 (encode_cache)") from None
-    if arr.shape != tuple(shape) or arr.dtype != np.float16:
-        raise EncodeCacheError(f"{what} '{path}' is corrupt: shape {arr.shape} {arr.dtype}, expected "
-                               f"{tuple(shape)} float16; rerun stage 02 (encode_cache)")
-    return arr
+    return io.load_npy(path, what, "encode_cache", shape=shape, dtype=np.float16)
 
 
 def _shard_is_current(out_dir: Path, shard: dict, key: dict, dim: int, tokens: int) -> bool:
@@ -127,17 +106,13 @@ def _encode_shard(encoder: FrozenEncoder, collect_dir: Path, shard: dict, out_di
     """Stream one collect shard through the encoder into its token/global .npy pair."""
     src = collect_dir / shard["file"]
     tok_path, glob_path, meta_path = _shard_paths(out_dir, shard["file"])
-    try:
-        with np.load(src) as data:
-            jpeg = data["frames_jpeg"]
-            offsets = data["frame_offsets"].astype(np.int64)
-            ep_frame_start = data["ep_frame_start"].astype(np.int64)
-    except (OSError, ValueError, KeyError, EOFError) as err:
-        raise EncodeCacheError(f"collect shard '{src}' is missing or corrupt ({err}); rerun stage 01 (collect)") from None
+    data = io.load_npz(src, "collect shard", "collect", keys=("frames_jpeg", "frame_offsets", "ep_frame_start"))
+    jpeg = data["frames_jpeg"]
+    offsets = data["frame_offsets"].astype(np.int64)
+    ep_frame_start = data["ep_frame_start"].astype(np.int64)
     n = len(offsets) - 1
     if n != int(shard["frames"]):
-        raise EncodeCacheError(f"collect shard '{src}' has {n} frames but shards.json says {shard['frames']}; "
-                               f"rerun stage 01 (collect)")
+        raise io.artifact_error(src, f"collect shard has {n} frames but shards.json says {shard['frames']}", "collect")
     tok_tmp = tok_path.with_name(tok_path.stem + ".tmp.npy")
     glob_tmp = glob_path.with_name(glob_path.stem + ".tmp.npy")
     tok_out = np.lib.format.open_memmap(tok_tmp, mode="w+", dtype=np.float16, shape=(n, encoder.tokens, encoder.dim))
@@ -211,7 +186,7 @@ def build_cache(collect_dir, out_dir, enc_cfg: EncoderConfig, cache_cfg: EncodeC
     entries, start = [], 0
     for s in shards:
         tok_path, glob_path, meta_path = _shard_paths(out_dir, s["file"])
-        meta = json.loads(meta_path.read_text())
+        meta = io.read_json(meta_path, "cache shard record", "encode_cache", fields=("ep_frame_start",))
         entries.append({"file": str(tok_path.relative_to(out_dir)), "global_file": str(glob_path.relative_to(out_dir)),
                         "frames": int(s["frames"]), "frame_start": start, "source": s["file"],
                         "source_sha256": s["sha256"], "episodes": int(s.get("episodes", len(meta["ep_frame_start"]) - 1)),
@@ -313,11 +288,8 @@ class EncodeCache:
 def load_cache(out_dir) -> EncodeCache:
     """Open a built cache; EncodeCacheError naming the missing / corrupt file otherwise."""
     out_dir = Path(out_dir)
-    manifest = _read_json(out_dir / MANIFEST, "encode-cache manifest")
-    for field_name in ("encoder", "weights", "frames", "tokens", "dim", "dtype", "image_size", "shards"):
-        if field_name not in manifest:
-            raise EncodeCacheError(f"encode-cache manifest '{out_dir / MANIFEST}' lacks '{field_name}'; "
-                                   f"rerun stage 02 (encode_cache)")
+    manifest = io.read_json(out_dir / MANIFEST, "encode-cache manifest", "encode_cache",
+                            fields=("encoder", "weights", "frames", "tokens", "dim", "dtype", "image_size", "shards"))
     m, c = manifest["tokens"], manifest["dim"]
     tokens, global_ = [], []
     for s in manifest["shards"]:

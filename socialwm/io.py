@@ -1,7 +1,10 @@
-"""Atomic file writes: write to a temp name in the same folder, then rename.
+"""Atomic file writes, and checked reads of the artifacts one stage hands to the next.
 
-An interrupted stage therefore never leaves a half-written file under the name a later stage
-reads; at worst a `*.tmp-*` file stays behind, which the next run overwrites or ignores.
+Writes go to a temp name in the same folder, then rename: an interrupted stage never leaves a
+half-written file under the name a later stage reads; at worst a `.*.tmp-*` file stays behind,
+which the next run overwrites or ignores. Reads (`read_json`, `load_npz`, `load_npy`) turn a
+missing, truncated, corrupt or stale-format file into one `ArtifactError` line naming the file,
+what is wrong, and the `make` target that rebuilds it.
 """
 from __future__ import annotations
 
@@ -10,12 +13,13 @@ import hashlib
 import json
 import os
 import tempfile
+import zipfile
 from pathlib import Path
 from typing import Any, Iterator
 
 import numpy as np
 
-from socialwm.errors import ArtifactError
+from socialwm.errors import ArtifactError, CorruptArtifactError, MissingArtifactError
 
 
 _UMASK = os.umask(0)
@@ -60,15 +64,84 @@ def savez(path: str | Path, compressed: bool = False, **arrays: np.ndarray) -> N
             (np.savez_compressed if compressed else np.savez)(fh, **arrays)
 
 
-def read_json(path: str | Path, what: str = "file") -> Any:
-    """Read JSON with a one-line error that names the file and what to do."""
+def stage_of(path: str | Path) -> tuple[str, str] | None:
+    """(stage, profile) of a file under artifacts/<profile>/<stage>/ (a folder with a params stamp
+    in artifacts/<profile>/.stamps); None elsewhere (e.g. the eval stages' shared caches)."""
+    for folder in Path(path).parents:
+        if (folder.parent / ".stamps").is_dir():
+            stamped = (folder.parent / ".stamps" / f"{folder.name}.params.json").is_file()
+            return (folder.name, folder.parent.name) if stamped else None
+    return None
+
+
+def artifact_error(path: str | Path, problem: str, stage: str | None = None,
+                   missing: bool = False) -> ArtifactError:
+    """'<path>: <problem>; rebuild it with `make <stage> PROFILE=<profile>`' as the error to raise.
+
+    stage: the stage that writes the file (default: the artifact folder it lies in)."""
     path = Path(path)
-    if not path.exists():
-        raise ArtifactError(f"{path}: missing {what}; run the stage that writes it (see `make help`)")
+    where = stage_of(path)
+    stage = stage or (where[0] if where else None)
+    if stage is None:
+        hint = "a rerun rebuilds it" if not missing else "rerun the stage that writes it (see `make help`)"
+    else:
+        profile = where[1] if where else next((a for a, b in zip(path.parts, path.parts[1:]) if b == stage), None)
+        hint = f"rebuild it with `make {stage}{f' PROFILE={profile}' if profile else ''}`"
+    err = (MissingArtifactError if missing else CorruptArtifactError)(f"{path}: {problem}; {hint}")
+    err.path, err.stage = path, stage
+    return err
+
+
+def read_json(path: str | Path, what: str = "file", stage: str | None = None, fields: tuple = ()) -> Any:
+    """The JSON at path; ArtifactError when it is missing, corrupt, or lacks one of `fields`."""
+    path = Path(path)
+    if not path.is_file():
+        raise artifact_error(path, f"missing {what}", stage, missing=True)
     try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError as err:
-        raise ArtifactError(f"{path}: corrupt {what} ({err.msg}); delete it and rerun its stage") from None
+        data = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise artifact_error(path, f"corrupt {what} ({getattr(err, 'msg', err)})", stage) from None
+    lacking = [f for f in fields if not isinstance(data, dict) or f not in data]
+    if lacking:
+        raise artifact_error(path, f"{what} in another format (lacks {', '.join(map(repr, lacking))})", stage)
+    return data
+
+
+NPZ_ERRORS = (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile)
+
+
+def load_npz(path: str | Path, what: str, stage: str | None = None, keys: tuple | None = None) -> dict[str, np.ndarray]:
+    """The arrays `keys` (default: all) of the .npz at path, read into memory (no pickles);
+    ArtifactError when it is missing, truncated, corrupt or lacks a key (another format)."""
+    path = Path(path)
+    if not path.is_file():
+        raise artifact_error(path, f"missing {what}", stage, missing=True)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            lacking = [k for k in keys or () if k not in z.files]
+            arrays = {} if lacking else {k: z[k] for k in (keys or z.files)}
+    except NPZ_ERRORS as err:
+        raise artifact_error(path, f"truncated or corrupt {what} ({type(err).__name__}: {err})", stage) from None
+    if lacking:
+        raise artifact_error(path, f"{what} in another format (lacks {', '.join(map(repr, lacking))})", stage)
+    return arrays
+
+
+def load_npy(path: str | Path, what: str, stage: str | None = None, shape: tuple | None = None,
+             dtype=None) -> np.ndarray:
+    """The .npy at path memory-mapped read-only; ArtifactError when it is missing, truncated,
+    corrupt, or not of `shape` / `dtype` (when given)."""
+    path = Path(path)
+    if not path.is_file():
+        raise artifact_error(path, f"missing {what}", stage, missing=True)
+    try:
+        arr = np.load(path, mmap_mode="r", allow_pickle=False)
+    except (OSError, ValueError, EOFError) as err:
+        raise artifact_error(path, f"truncated or corrupt {what} ({err})", stage) from None
+    if (shape is not None and arr.shape != tuple(shape)) or (dtype is not None and arr.dtype != dtype):
+        raise artifact_error(path, f"corrupt {what}: shape {arr.shape} {arr.dtype}, expected "
+                                   f"{tuple(shape) if shape is not None else arr.shape} {np.dtype(dtype or arr.dtype)}", stage)
+    return arr
 
 
 def sha256_file(path: str | Path, chunk: int = 1 << 20) -> str:

@@ -25,6 +25,8 @@ from typing import Mapping, Sequence
 import numpy as np
 import pandas as pd
 
+from socialwm import io
+
 # metrics.json rate key -> per-episode key it is the mean of.
 RATE_KEYS: dict[str, str] = {
     "SR": "success",
@@ -150,14 +152,10 @@ def metrics_from_npz(path: str | os.PathLike, **thresholds) -> dict:
     when present. `thresholds` are passed on to `episode_metrics` (success_radius_m, ...).
     """
     required = ("robot", "humans", "goal", "geodesic_length_m")
-    try:
-        with np.load(path, allow_pickle=False) as log:
-            data = {key: log[key] for key in log.files}
-    except Exception as err:  # missing, corrupt, not an npz, or holding pickled objects
-        raise ValueError(f"{path}: cannot read episode log ({err}); delete it and rerun the eval stage") from err
+    data = io.load_npz(path, "episode log")  # one-line ArtifactError (a ValueError) when unreadable
     missing = [key for key in required if key not in data]
     if missing:
-        raise ValueError(f"{path}: episode log lacks key(s) {missing}; rerun the eval stage that wrote it")
+        raise io.artifact_error(path, f"episode log lacks key(s) {missing}")
     actions = data.get("actions")
     if actions is not None and actions.shape[:1] != (data["robot"].shape[0] - 1,):
         raise ValueError(f"{path}: actions has {actions.shape[0]} steps but robot has {data['robot'].shape[0]} frames")

@@ -27,9 +27,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterator
 
-from socialwm import io
+from socialwm import io, lock
 from socialwm.config import ParamsError, load_params, resolve_raw
-from socialwm.errors import PipelineError
+from socialwm.errors import ArtifactError, CorruptArtifactError, PipelineError
 from socialwm.sections import STAGE_SECTIONS  # stage -> params sections of its stamp
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -144,15 +144,25 @@ def stage(name: str, argv: list[str] | None = None, add_args=None) -> Iterator[S
     parser.add_argument("--params", default=str(ROOT / "params.yaml"))
     parser.add_argument("--artifacts", default=str(ROOT / "artifacts"))
     parser.add_argument("--reports", default=str(ROOT / "reports"))
+    parser.add_argument("--debug", action="store_true", help="tracebacks instead of one-line errors "
+                        "(also SOCIALWM_DEBUG=1)")
     if add_args:
         add_args(parser)
     args = parser.parse_args(argv)
+    debug = args.debug or bool(os.environ.get("SOCIALWM_DEBUG"))
     try:
         params = load_params(args.params, args.profile)
     except ParamsError as err:
+        if debug:
+            raise
         print(f"error: {err}", file=sys.stderr)
         raise SystemExit(2) from None
     artifacts_root = Path(args.artifacts) / args.profile
+    try:
+        held = lock.acquire(artifacts_root, name)  # released when this process exits, killed or not
+    except PipelineError as err:
+        print(f"error: {err}", file=sys.stderr)
+        raise SystemExit(2) from None
     out_dir = artifacts_root / name
     report_dir = Path(args.reports) / args.profile
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -174,17 +184,39 @@ def stage(name: str, argv: list[str] | None = None, add_args=None) -> Iterator[S
     started = dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")
     t0 = time.perf_counter()
     try:
-        yield run
-    except (PipelineError, FileNotFoundError) as err:
-        if os.environ.get("SOCIALWM_DEBUG"):
-            raise
-        log.error("%s", err)
-        print(f"error: {err}", file=sys.stderr)
-        raise SystemExit(2) from None
-    seconds = time.perf_counter() - t0
-    _update_run_json(report_dir, args.profile, name, seconds, started)
-    parts = ", ".join(f"{k}={v}" for k, v in run.results.items())
-    log.info("done in %.1f s%s", seconds, f": {parts}" if parts else "")
+        try:
+            yield run
+        except (PipelineError, FileNotFoundError) as err:
+            if isinstance(err, ArtifactError):
+                _invalidate(err, artifacts_root, out_dir, log)
+            if debug:
+                raise
+            log.error("%s", err)
+            print(f"error: {err}", file=sys.stderr)
+            raise SystemExit(2) from None
+        seconds = time.perf_counter() - t0
+        _update_run_json(report_dir, args.profile, name, seconds, started)
+        parts = ", ".join(f"{k}={v}" for k, v in run.results.items())
+        log.info("done in %.1f s%s", seconds, f": {parts}" if parts else "")
+    finally:
+        lock.release(held)
+
+
+def _invalidate(err: ArtifactError, artifacts_root: Path, out_dir: Path, log) -> None:
+    """Make the rerun rebuild a bad artifact: touch the params stamp of the stage that writes it (so
+    `make` reruns that stage), and delete a corrupt file of this stage or of a shared cache (no
+    other stage's file is deleted)."""
+    if err.stage:
+        stamp = artifacts_root / ".stamps" / f"{err.stage}.params.json"
+        if stamp.is_file():
+            stamp.touch()
+    path = Path(err.path).resolve() if err.path else None
+    root = artifacts_root.resolve()
+    if not (isinstance(err, CorruptArtifactError) and path is not None and path.is_file() and root in path.parents):
+        return
+    if out_dir.resolve() in path.parents or path.relative_to(root).parts[0] not in STAGE_SECTIONS:
+        log.warning("removing %s so that the rerun rebuilds it", path)
+        path.unlink()
 
 
 def main_stamps(argv: list[str] | None = None) -> None:

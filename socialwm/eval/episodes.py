@@ -14,7 +14,6 @@ from pathlib import Path
 
 from socialwm import io
 from socialwm.config import to_dict
-from socialwm.errors import ArtifactError
 
 
 def episode_seed(seed: int, i: int) -> int:
@@ -47,18 +46,32 @@ def sim_hash(sim_cfg) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
+def _check_specs(path: Path, specs: list, sim_cfg) -> None:
+    """ArtifactError naming the file and the field when a stored spec would not replay."""
+    from socialwm.sim.env import check_episode_spec
+
+    for i, spec in enumerate(specs):
+        try:
+            check_episode_spec(spec, sim_cfg)
+            if "episode_id" not in spec:
+                raise ValueError("episode spec lacks 'episode_id'")
+        except ValueError as err:
+            raise io.artifact_error(path, f"corrupt episode set (episode {i}: {err})") from None
+
+
 def load_or_make_episode_set(path, sim_cfg, family: str, n: int, seed: int) -> list[dict]:
     """The episode set at `path` when it was made by the same simulator config, n and seed; else
     (re)made and written atomically."""
     path = Path(path)
     cfg = eval_sim_config(sim_cfg, family)
     if path.exists():
+        data = io.read_json(path, "episode set", fields=("family", "seed", "sim_hash", "episodes"))
         try:
-            data = json.loads(path.read_text())
             if (data["family"], data["seed"], data["sim_hash"], len(data["episodes"])) == (family, seed, sim_hash(cfg), n):
+                _check_specs(path, data["episodes"], cfg)
                 return data["episodes"]
-        except (json.JSONDecodeError, KeyError, TypeError) as err:
-            raise ArtifactError(f"{path}: corrupt episode set ({err}); delete it and rerun") from None
+        except TypeError as err:
+            raise io.artifact_error(path, f"corrupt episode set ({err})") from None
     data = make_episode_set(sim_cfg, family, n, seed)
     io.write_json(path, data)
     return data["episodes"]

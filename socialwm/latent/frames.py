@@ -17,7 +17,6 @@ import numpy as np
 import torch
 
 from socialwm import io
-from socialwm.errors import ArtifactError
 
 LABELS = ("robot", "nominal", "realized", "has_next", "ep_frame_start", "scene")
 
@@ -59,12 +58,9 @@ class FrameTable:
 
     def _jpeg(self, k: int) -> tuple[np.ndarray, np.ndarray]:
         if self._jpeg_cache is None or self._jpeg_cache[0] != k:
-            path = self.collect_dir / self.files[k]
-            try:
-                with np.load(path) as z:
-                    self._jpeg_cache = (k, z["frames_jpeg"], z["frame_offsets"].astype(np.int64))
-            except (OSError, KeyError, ValueError, EOFError) as err:
-                raise ArtifactError(f"{path}: missing or corrupt collect shard ({err}); rerun stage 01 (make collect)") from None
+            z = io.load_npz(self.collect_dir / self.files[k], "collect shard", "collect",
+                            keys=("frames_jpeg", "frame_offsets"))
+            self._jpeg_cache = (k, z["frames_jpeg"], z["frame_offsets"].astype(np.int64))
         return self._jpeg_cache[1], self._jpeg_cache[2]
 
     def decode(self, ids, size: int | None = None) -> np.ndarray:
@@ -94,22 +90,16 @@ def load_frame_table(collect_dir) -> FrameTable:
     """Read shards.json and every shard's labels (not its pixels) into a FrameTable."""
     collect_dir = Path(collect_dir)
     index_path = collect_dir / "shards.json"
-    entries = io.read_json(index_path, "collect shard index")
+    entries = io.read_json(index_path, "collect shard index", "collect", fields=("shards",))["shards"]
     try:
-        entries = entries["shards"]
         files, splits = [e["file"] for e in entries], [e["split"] for e in entries]
     except (KeyError, TypeError) as err:
-        raise ArtifactError(f"{index_path}: corrupt collect index (lacks {err}); rerun stage 01 (make collect)") from None
+        raise io.artifact_error(index_path, f"collect index in another format (a shard lacks {err})", "collect") from None
     cols = {k: [] for k in ("robot", "nominal", "realized", "has_next")}
     ep = {k: [] for k in ("shard", "lo", "hi", "split", "scene")}
     starts = [0]
     for k, (file, split) in enumerate(zip(files, splits)):
-        path = collect_dir / file
-        try:
-            with np.load(path) as z:
-                arr = {name: z[name] for name in LABELS}
-        except (OSError, KeyError, ValueError, EOFError) as err:
-            raise ArtifactError(f"{path}: missing or corrupt collect shard ({err}); rerun stage 01 (make collect)") from None
+        arr = io.load_npz(collect_dir / file, "collect shard", "collect", keys=LABELS)
         for name in cols:
             cols[name].append(arr[name])
         efs = arr["ep_frame_start"].astype(np.int64) + starts[-1]

@@ -78,6 +78,75 @@ def gate_violated(p0, p1, humans, gate_m, tol=1e-7) -> bool:
                             float(gate_m), tol)
 
 
+ACTION_FIELDS = ("fwd_m", "lat_m", "yaw_rad")
+
+
+def check_action(action) -> tuple[float, float, float]:
+    """(fwd_m, lat_m, yaw_rad) as Python floats; ValueError naming the field when the action is
+    not 3 finite numbers."""
+    try:
+        arr = np.asarray(action, np.float64)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"action: expected 3 numbers {ACTION_FIELDS}, got {action!r} ({err})") from None
+    if arr.size != 3:
+        raise ValueError(f"action: expected 3 numbers {ACTION_FIELDS}, got shape {arr.shape}")
+    values = arr.reshape(3).tolist()
+    for name, v in zip(ACTION_FIELDS, values):
+        if not math.isfinite(v):
+            raise ValueError(f"action {name}: {v} is not finite")
+    return tuple(values)
+
+
+def _check_numbers(field: str, value, n: int | None) -> None:
+    try:
+        arr = np.asarray(value, np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"episode spec '{field}': expected numbers, got {value!r}") from None
+    if n is not None and arr.shape != (n,):
+        raise ValueError(f"episode spec '{field}': expected {n} numbers, got shape {arr.shape}")
+    if arr.size and not np.isfinite(arr).all():
+        raise ValueError(f"episode spec '{field}': values must be finite, got {value!r}")
+
+
+def _check_index(field: str, value) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
+        raise ValueError(f"{field}: expected an integer >= 0, got {value!r}")
+
+
+def check_episode_spec(spec, cfg: SimConfig) -> None:
+    """ValueError naming the field when `spec` is not a replayable episode of `cfg`'s family and
+    split (the dict `episode_spec()` returns)."""
+    if not isinstance(spec, dict):
+        raise ValueError(f"episode spec: expected a dict from episode_spec(), got {type(spec).__name__}")
+    for key in ("scene_index", "seed", "start", "goal", "humans"):
+        if key not in spec:
+            raise ValueError(f"episode spec lacks '{key}' (keys: {sorted(spec)})")
+    for key in ("family", "split"):
+        if spec.get(key, getattr(cfg, key)) != getattr(cfg, key):
+            raise ValueError(f"episode spec '{key}' is {spec[key]!r} but the env's is {getattr(cfg, key)!r}")
+    for key in ("scene_index", "seed"):
+        _check_index(f"episode spec '{key}'", spec[key])
+    _check_numbers("start", spec["start"], 3)
+    _check_numbers("goal", spec["goal"], 2)
+    if not isinstance(spec["humans"], list):
+        raise ValueError(f"episode spec 'humans': expected a list, got {type(spec['humans']).__name__}")
+    for i, h in enumerate(spec["humans"]):
+        where = f"humans[{i}]"
+        if not isinstance(h, dict):
+            raise ValueError(f"episode spec '{where}': expected a dict, got {type(h).__name__}")
+        for key, n in (("start", 2), ("speed_m_per_step", None), ("rgb", 3)):
+            if key not in h:
+                raise ValueError(f"episode spec '{where}' lacks '{key}'")
+            _check_numbers(f"{where}.{key}", h[key], n)
+        if np.ndim(h["speed_m_per_step"]) != 0 or h["speed_m_per_step"] < 0:
+            raise ValueError(f"episode spec '{where}.speed_m_per_step': expected a number >= 0")
+        if "waypoints" not in h:
+            raise ValueError(f"episode spec '{where}' lacks 'waypoints'")
+        _check_numbers(f"{where}.waypoints", h["waypoints"], None)
+        if np.size(h["waypoints"]) % 2:
+            raise ValueError(f"episode spec '{where}.waypoints': expected (x, y) pairs")
+
+
 class SocialNavCore:
     """Simulator without rendering or Gymnasium plumbing."""
 
@@ -95,8 +164,11 @@ class SocialNavCore:
         res = cfg.grid_res_m
         fresh = None
         if episode is not None:
+            check_episode_spec(episode, cfg)           # before any state changes
             scene_index = int(episode["scene_index"])
-        elif scene_index is None:
+        elif scene_index is not None:
+            _check_index("scene_index", scene_index)
+        else:
             scene_index = int(rng.integers(cfg.n_scenes))
         self.scene = scene = make_scene(cfg.family, cfg.split, int(scene_index))
         grid = G.get_grid(scene, rc.radius_m, res)
@@ -118,10 +190,6 @@ class SocialNavCore:
                        "start": start_pose.tolist(), "goal": [float(goal[0]), float(goal[1])],
                        "humans": humans}
         else:
-            if episode.get("family", cfg.family) != cfg.family or \
-                    episode.get("split", cfg.split) != cfg.split:
-                raise ValueError("episode spec is for %s/%s but the env is %s/%s" % (
-                    episode.get("family"), episode.get("split"), cfg.family, cfg.split))
             goal = np.asarray(episode["goal"], np.float64)
             start_pose = np.asarray(episode["start"], np.float64)
         self._spec = episode
@@ -165,7 +233,9 @@ class SocialNavCore:
 
     def step(self, action) -> tuple[dict, float, bool, bool]:
         cfg, rc = self.cfg, self.cfg.robot
-        a0, a1, a2 = np.asarray(action, np.float64).reshape(3).tolist()
+        a0, a1, a2 = check_action(action)              # before any state changes
+        if self.scene is None:
+            raise RuntimeError("step() before reset()")
         a0 = min(max(a0, rc.fwd_min_m), rc.fwd_max_m)
         a1 = min(max(a1, -rc.lat_max_m), rc.lat_max_m)
         a2 = min(max(a2, -rc.yaw_max_rad), rc.yaw_max_rad)

@@ -8,14 +8,15 @@ only for the frames a batch needs.
 """
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from socialwm.encode_cache import EncodeCacheError, load_cache
+from socialwm import io
+from socialwm.collect import read_shard_meta
+from socialwm.encode_cache import load_cache
 
 LABELS = ("robot", "nominal", "realized", "blocked", "has_next")
 
@@ -39,35 +40,24 @@ def open_split(collect_dir, cache_dir, split: str, with_humans: bool = False) ->
     """The shards of `split` ('train' / 'val'), labels loaded and tokens memory-mapped."""
     collect_dir, cache_dir = Path(collect_dir), Path(cache_dir)
     index_path = collect_dir / "shards.json"
-    if not index_path.is_file():
-        raise FileNotFoundError(f"{index_path}: missing collect index; run stage 01 (make collect)")
-    try:
-        entries = json.loads(index_path.read_text())["shards"]
-    except (json.JSONDecodeError, KeyError) as err:
-        raise ValueError(f"{index_path}: corrupt collect index ({err}); rerun stage 01 (make collect)") from None
-    try:
-        cache = load_cache(cache_dir)
-    except EncodeCacheError as err:
-        raise FileNotFoundError(str(err)) from None
+    entries = read_shard_meta(collect_dir)
+    cache = load_cache(cache_dir)
     by_source = {s["source"]: k for k, s in enumerate(cache.manifest["shards"])}
     shards = []
     for entry in entries:
         if entry.get("split") != split:
             continue
         if entry["file"] not in by_source:
-            raise FileNotFoundError(f"{cache_dir}: no cached tokens for collect shard '{entry['file']}'; "
-                                    f"rerun stage 02 (make encode_cache)")
+            raise io.artifact_error(cache_dir / "manifest.json", f"no cached tokens for collect shard '{entry['file']}'",
+                                    "encode_cache", missing=True)
         path = collect_dir / entry["file"]
-        try:
-            with np.load(path) as z:
-                arrays = {k: z[k] for k in LABELS + ("ep_frame_start", "episode_id", "n_humans")}
-                humans = z["humans"].astype(np.float32) if with_humans else None
-        except (OSError, KeyError, ValueError, EOFError) as err:
-            raise ValueError(f"{path}: missing or corrupt collect shard ({err}); rerun stage 01 (make collect)") from None
+        arrays = io.load_npz(path, "collect shard", "collect",
+                             keys=LABELS + ("ep_frame_start", "episode_id", "n_humans") + (("humans",) if with_humans else ()))
+        humans = arrays["humans"].astype(np.float32) if with_humans else None
         tokens = cache.tokens[by_source[entry["file"]]]
         if len(tokens) != len(arrays["nominal"]):
-            raise ValueError(f"{cache_dir}: cache shard for '{entry['file']}' has {len(tokens)} frames, the collect "
-                             f"shard {len(arrays['nominal'])}; rerun stage 02 (make encode_cache)")
+            raise io.artifact_error(cache_dir / "manifest.json", f"cache shard for '{entry['file']}' has {len(tokens)} "
+                                    f"frames, the collect shard {len(arrays['nominal'])}", "encode_cache")
         shards.append(Shard(file=entry["file"], tokens=tokens, humans=humans,
                             nominal=arrays["nominal"].astype(np.float32), realized=arrays["realized"].astype(np.float32),
                             blocked=arrays["blocked"].astype(bool), has_next=arrays["has_next"].astype(bool),
@@ -75,7 +65,7 @@ def open_split(collect_dir, cache_dir, split: str, with_humans: bool = False) ->
                             ep_frame_start=arrays["ep_frame_start"].astype(np.int64),
                             episode_id=arrays["episode_id"], n_humans=arrays["n_humans"]))
     if not shards:
-        raise FileNotFoundError(f"{index_path}: no '{split}' shards; rerun stage 01 (make collect)")
+        raise io.artifact_error(index_path, f"no '{split}' shards", "collect", missing=True)
     return shards
 
 
