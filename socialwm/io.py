@@ -43,6 +43,15 @@ def atomic_path(path: str | Path, suffix: str | None = None) -> Iterator[Path]:
             tmp.unlink()
 
 
+def remove_temps(folder: str | Path) -> int:
+    """Delete the temp files (`.name.tmp-*`, `*.tmp.npy`) an interrupted run left under folder; their count."""
+    temps = [p for p in Path(folder).rglob("*") if ".tmp" in p.name and p.is_file()
+             and (p.name.startswith(".") and ".tmp-" in p.name or p.name.endswith(".tmp.npy"))]
+    for p in temps:
+        p.unlink(missing_ok=True)
+    return len(temps)
+
+
 def write_json(path: str | Path, obj: Any) -> None:
     with atomic_path(path) as tmp:
         tmp.write_text(json.dumps(obj, indent=2, sort_keys=False, default=_json_default) + "\n")

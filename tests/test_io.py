@@ -1,6 +1,8 @@
-"""Writes are atomic: an interrupted write leaves the old file (or none), never a torn one."""
+"""Writes are atomic: an interrupted write leaves the old file (or none), never a torn one; reads of a
+missing, truncated or stale-format artifact name the file and its make target; one holder per profile."""
 import os
 
+import numpy as np
 import pytest
 
 from socialwm import io
@@ -32,3 +34,73 @@ def test_a_missing_or_corrupt_artifact_is_named(tmp_path):
     (tmp_path / "bad.json").write_text("{")
     with pytest.raises(ArtifactError, match="bad.json: corrupt"):
         io.read_json(tmp_path / "bad.json")
+
+
+def _stage_tree(tmp_path):
+    """artifacts/test/{.stamps/collect.params.json, collect/} as `make` lays it out."""
+    root = tmp_path / "artifacts" / "test"
+    (root / ".stamps").mkdir(parents=True)
+    (root / ".stamps" / "collect.params.json").write_text("{}\n")
+    (root / "collect" / "shards").mkdir(parents=True)
+    return root
+
+
+def test_a_truncated_or_stale_npz_names_the_file_and_the_make_target(tmp_path):
+    from socialwm.errors import CorruptArtifactError, MissingArtifactError
+
+    root = _stage_tree(tmp_path)
+    path = root / "collect" / "shards" / "shard_00000.npz"
+    io.savez(path, robot=np.zeros((3, 3)))
+    assert io.load_npz(path, "collect shard", keys=("robot",))["robot"].shape == (3, 3)
+    with pytest.raises(CorruptArtifactError, match=r"shard_00000.npz: collect shard in another format \(lacks 'nominal'\); "
+                                                   r"rebuild it with `make collect PROFILE=test`"):
+        io.load_npz(path, "collect shard", keys=("robot", "nominal"))
+    path.write_bytes(path.read_bytes()[:40])
+    with pytest.raises(CorruptArtifactError, match=r"shard_00000.npz: truncated or corrupt collect shard \(BadZipFile"):
+        io.load_npz(path, "collect shard")
+    with pytest.raises(MissingArtifactError, match="shard_00001.npz: missing collect shard; rebuild it with `make collect"):
+        io.load_npz(path.with_name("shard_00001.npz"), "collect shard")
+    err = pytest.raises(CorruptArtifactError, io.load_npz, path, "collect shard").value
+    assert (err.path, err.stage) == (path, "collect")
+
+
+def test_a_wrong_shape_npy_is_named(tmp_path):
+    path = tmp_path / "tokens.npy"
+    np.save(path, np.zeros((4, 2), np.float16))
+    assert io.load_npy(path, "token shard", "encode_cache", shape=(4, 2), dtype=np.float16).shape == (4, 2)
+    with pytest.raises(ValueError, match=r"tokens.npy: corrupt token shard: shape \(4, 2\) float16, expected \(5, 2\)"):
+        io.load_npy(path, "token shard", "encode_cache", shape=(5, 2), dtype=np.float16)
+    path.write_bytes(path.read_bytes()[:100])
+    with pytest.raises(ValueError, match=r"tokens.npy: truncated or corrupt token shard.*make encode_cache"):
+        io.load_npy(path, "token shard", "encode_cache")
+
+
+def test_temps_of_a_killed_run_are_removed_and_nothing_else(tmp_path):
+    keep = tmp_path / "a" / "metrics.json"
+    io.write_json(keep, {})
+    (tmp_path / "a" / ".metrics.json.tmp-x1y2.json").write_text("{")
+    (tmp_path / "a" / "shard_00000.tmp.npy").write_bytes(b"")
+    assert io.remove_temps(tmp_path) == 2
+    assert [p.name for p in (tmp_path / "a").iterdir()] == ["metrics.json"]
+
+
+def test_a_second_holder_is_refused_with_the_first_ones_pid_and_a_dead_ones_lock_is_taken_over(tmp_path):
+    import subprocess
+    import sys
+
+    from socialwm import lock
+    from socialwm.errors import LockedError
+
+    hold = ("import sys, time; from socialwm import lock; fh = lock.acquire(sys.argv[1], 'train_wm'); "
+            "print('held', flush=True); time.sleep(60)")
+    holder = subprocess.Popen([sys.executable, "-c", hold, str(tmp_path)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        with pytest.raises(LockedError, match=rf"in use by pid {holder.pid} \(stage train_wm, started "):
+            lock.acquire(tmp_path, "collect")
+    finally:
+        holder.kill()
+        holder.wait()
+    fh = lock.acquire(tmp_path, "collect")           # the kernel dropped the dead holder's lock
+    assert f'"pid": {os.getpid()}' in (tmp_path / ".lock").read_text()
+    lock.release(fh)
