@@ -164,7 +164,7 @@ def stage(name: str, argv: list[str] | None = None, add_args=None) -> Iterator[S
     except PipelineError as err:
         print(f"error: {err}", file=sys.stderr)
         raise SystemExit(2) from None
-    signal.signal(signal.SIGTERM, _exit_on_sigterm(os.getpid()))  # finally-blocks run: temps go, lock drops
+    on_term = signal.signal(signal.SIGTERM, _exit_on_sigterm(os.getpid()))  # finally-blocks run: temps go, lock drops
     out_dir = artifacts_root / name
     io.remove_temps(artifacts_root)  # what a killed run left: no one else writes here while we hold the lock
     report_dir = Path(args.reports) / args.profile
@@ -204,6 +204,7 @@ def stage(name: str, argv: list[str] | None = None, add_args=None) -> Iterator[S
         log.info("done in %.1f s%s", seconds, f": {parts}" if parts else "")
     finally:
         lock.release(held)
+        signal.signal(signal.SIGTERM, on_term)
 
 
 def _exit_on_sigterm(pid: int):

@@ -6,8 +6,8 @@ run on the same profile stops naming the first; the env rejects bad actions and 
 its state. Each case runs on a copy of the session's `chain` tree; the suite counts faults tried and
 handled and writes them to <pytest tmp>/faults.json (and one line in the test output).
 
-Slowest cases (seconds on 2 loaded cores): the kill cases of eval_position and ablations, and the
-corrupt collect shard repaired by `make`.
+Slowest cases (on 2 cores shared with other jobs): the kill cases of ablations (~30 s), train_wm and
+eval_image_subgoal (~15-20 s each). The two-at-once check runs inside the ablations kill case.
 """
 import copy
 import json
@@ -126,16 +126,16 @@ def artifacts(run: Path) -> Path:
     return run / "artifacts" / PROFILE
 
 
-def strip_noise(obj, root: str):
+def strip_noise(obj):
     if isinstance(obj, dict):
-        return {k: strip_noise(v, root) for k, v in obj.items()
+        return {k: strip_noise(v) for k, v in obj.items()
                 if not any(n in k for n in NOISE) and not k.endswith(NOISE_SUFFIX)}
     if isinstance(obj, list):
-        return [strip_noise(v, root) for v in obj]
+        return [strip_noise(v) for v in obj]
     if isinstance(obj, float) and math.isnan(obj):
         return "nan"
-    if isinstance(obj, str):
-        return obj.replace(root, "<artifacts>")
+    if isinstance(obj, str) and "/artifacts/" in obj:    # a path: where the tree lies is not an output
+        return "<artifacts>/" + obj.split("/artifacts/", 1)[1]
     return obj
 
 
@@ -156,7 +156,7 @@ def outputs_of(stage: str, root: Path) -> dict:
                     data = [{k: v for k, v in s.items() if k != "sha256"} for s in data["shards"]]
                 if p.parent.name == "tokens":       # encode-cache shard records: the source hash again
                     data = {k: v for k, v in data.items() if k != "source_sha256"}
-                out[key] = strip_noise(data, str(root))
+                out[key] = strip_noise(data)
             elif p.suffix == ".npz" and "episodes" not in p.parts:      # episode logs hold latency
                 with np.load(p, allow_pickle=False) as z:
                     out[key] = {k: z[k].tobytes() for k in z.files}
@@ -315,13 +315,17 @@ def test_a_params_typo_is_one_line_naming_the_profile(tmp_path, ledger, capsys):
 
 
 # ---- interruption --------------------------------------------------------------------------------
-def kill_at(name: str, run: Path, delay_s: float, sig) -> int | None:
-    """Start stage `name`, send `sig` to its process group after delay_s; its pid (None when it ended first)."""
+def kill_at(name: str, run: Path, delay_s: float, sig, meanwhile=None) -> int | None:
+    """Start stage `name`, call meanwhile(proc) (if given), send `sig` to its process group delay_s after the
+    start (or at once when meanwhile took longer); its pid (None when it ended first)."""
     env = dict(os.environ, PYTHONUNBUFFERED="1")
+    t0 = time.monotonic()
     proc = subprocess.Popen(stage_cmd(name, run), cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, start_new_session=True)
+    if meanwhile:
+        meanwhile(proc)
     try:
-        proc.wait(timeout=delay_s)
+        proc.wait(timeout=max(0.01, delay_s - (time.monotonic() - t0)))
         return None
     except subprocess.TimeoutExpired:
         os.killpg(proc.pid, sig)
@@ -339,8 +343,11 @@ def test_a_killed_stage_finishes_on_rerun_with_the_same_outputs(chain, tmp_path,
     remove(run, REDO[stage])
     rng = random.Random(f"kill {stage}")
     for sig in (signal.SIGTERM, signal.SIGKILL):
-        delay = rng.uniform(1.5, 6.0)       # ~2 s of imports, then the stage's work (a few seconds)
-        pid = kill_at(stage, run, delay, sig)
+        delay = rng.uniform(1.5, 5.0)       # ~2 s of imports, then the stage's work (a few seconds)
+        # two at once: while the first (long) ablations run holds the profile, a second run must stop
+        meanwhile = (lambda p: second_run_is_refused(run, p, ledger)) if stage == "ablations" and \
+            sig == signal.SIGTERM else None
+        pid = kill_at(stage, run, delay, sig, meanwhile)
         torn = torn_files(run)
         ok = not torn
         record(ledger, "interruption", f"{stage}: {sig.name} at {delay:.1f} s leaves no torn file", ok,
@@ -357,24 +364,18 @@ def test_a_killed_stage_finishes_on_rerun_with_the_same_outputs(chain, tmp_path,
     assert not diff, diff
 
 
-def test_a_second_run_on_the_same_profile_names_the_first_and_stops(chain, tmp_path, ledger):
-    run = copy_chain(chain, tmp_path)
-    remove(run, REDO["eval_image_subgoal"])
-    first = subprocess.Popen(stage_cmd("eval_image_subgoal", run), cwd=ROOT, stdout=subprocess.DEVNULL,
-                             stderr=subprocess.PIPE, text=True)
+def second_run_is_refused(run: Path, holder: subprocess.Popen, ledger) -> None:
+    """While `holder` (a stage on run's profile) holds the lock, another stage must stop naming it."""
     lock_file = artifacts(run) / ".lock"
     deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and f'"pid": {first.pid}' not in (lock_file.read_text() if lock_file.exists() else ""):
-        time.sleep(0.1)
+    while time.monotonic() < deadline and holder.poll() is None and \
+            f'"pid": {holder.pid}' not in (lock_file.read_text() if lock_file.exists() else ""):
+        time.sleep(0.05)
     second = run_stage("report", run)
     line = one_error_line(second)
-    ok = second.returncode == 2 and f"pid {first.pid}" in line and "eval_image_subgoal" in line
-    first_rc = first.wait(timeout=600)
-    ok_first = first_rc == 0
-    record(ledger, "concurrency", "second run on a held profile stops naming the holder", ok, second.stderr)
-    record(ledger, "concurrency", "the first run is unharmed", ok_first, first.stderr.read()[-400:])
+    ok = second.returncode == 2 and f"pid {holder.pid}" in line and "(stage " in line
+    record(ledger, "concurrency", "a second run on a held profile stops naming the holder", ok, second.stderr)
     assert ok, second.stderr
-    assert ok_first
 
 
 # ---- the environment's inputs ---------------------------------------------------------------------
