@@ -20,7 +20,6 @@ import json
 import logging
 import os
 import platform
-import signal
 import subprocess
 import sys
 import time
@@ -164,7 +163,6 @@ def stage(name: str, argv: list[str] | None = None, add_args=None) -> Iterator[S
     except PipelineError as err:
         print(f"error: {err}", file=sys.stderr)
         raise SystemExit(2) from None
-    on_term = signal.signal(signal.SIGTERM, _exit_on_sigterm(os.getpid()))  # finally-blocks run: temps go, lock drops
     out_dir = artifacts_root / name
     io.remove_temps(artifacts_root)  # what a killed run left: no one else writes here while we hold the lock
     report_dir = Path(args.reports) / args.profile
@@ -204,17 +202,6 @@ def stage(name: str, argv: list[str] | None = None, add_args=None) -> Iterator[S
         log.info("done in %.1f s%s", seconds, f": {parts}" if parts else "")
     finally:
         lock.release(held)
-        signal.signal(signal.SIGTERM, on_term)
-
-
-def _exit_on_sigterm(pid: int):
-    def handler(signum, frame):
-        if os.getpid() != pid:         # a forked worker: die as it would have
-            signal.signal(signum, signal.SIG_DFL)
-            os.kill(os.getpid(), signum)
-            return
-        raise SystemExit(128 + signum)
-    return handler
 
 
 def _invalidate(err: ArtifactError, artifacts_root: Path, out_dir: Path, log) -> None:
