@@ -7,11 +7,13 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
+# the environment every stage subprocess of the tests runs in, taken before any test runs: code under test
+# may set thread variables (OMP_NUM_THREADS, ...) in this process, and a stage's floats depend on them
+STAGE_ENV = dict(os.environ, PYTHONUNBUFFERED="1")
 
 
 def make(*args, cwd=ROOT):
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
-    return subprocess.run(["make", "--no-print-directory", *args], cwd=cwd, env=env,
+    return subprocess.run(["make", "--no-print-directory", *args], cwd=cwd, env=STAGE_ENV,
                           capture_output=True, text=True, timeout=1500)
 
 

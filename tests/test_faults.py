@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from conftest import make
+from conftest import STAGE_ENV, make
 
 from socialwm import pipeline
 from socialwm.sim.config import SimConfig
@@ -110,7 +110,7 @@ def stage_cmd(name: str, run: Path) -> list[str]:
 
 
 def run_stage(name: str, run: Path, timeout=600) -> subprocess.CompletedProcess:
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    env = dict(STAGE_ENV)
     env.pop("SOCIALWM_DEBUG", None)
     return subprocess.run(stage_cmd(name, run), cwd=ROOT, env=env, capture_output=True, text=True, timeout=timeout)
 
@@ -318,7 +318,7 @@ def test_a_params_typo_is_one_line_naming_the_profile(tmp_path, ledger, capsys):
 def kill_at(name: str, run: Path, delay_s: float, sig, meanwhile=None) -> int | None:
     """Start stage `name`, call meanwhile(proc) (if given), send `sig` to its process group delay_s after the
     start (or at once when meanwhile took longer); its pid (None when it ended first)."""
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    env = STAGE_ENV
     t0 = time.monotonic()
     proc = subprocess.Popen(stage_cmd(name, run), cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, start_new_session=True)
