@@ -72,6 +72,7 @@ encoder:                   # frozen pretrained visual encoder (docs/method.md)
   variant: patch
   dinov2_checkpoint: checkpoints/dinov2_vits14_pretrain.pth
   device: auto
+  runtime: openvino        # on the CPU: openvino (the backbone compiled, fp32, ~3x torch eager) | torch; CUDA runs torch
 
 encode_cache:              # stage 02
   batch_size: 64

@@ -70,7 +70,7 @@ def encoder_key(encoder: FrozenEncoder) -> dict:
     """Everything that changes the cached numbers: a shard built under another key is stale."""
     return {"format": CACHE_FORMAT, "encoder": encoder.name, "weights_sha256": encoder.weights_sha256,
             "tokens": encoder.tokens, "dim": encoder.dim, "image_size": encoder.image_size,
-            "dtype": "float16"}
+            "dtype": "float16", "runtime": encoder.runtime}
 
 
 def _autocast(device: torch.device, cache_cfg: EncodeCacheConfig):
@@ -231,8 +231,8 @@ def build_cache(collect_dir, out_dir, enc_cfg: EncoderConfig, cache_cfg: EncodeC
         "dim": encoder.dim, "dtype": "float16", "image_size": encoder.image_size,
         "variant": enc_cfg.variant, "variants": {"patch": "tokens", "global": "global"},
         "shards": entries, "images_per_s": images_per_s, "cache_bytes": cache_bytes,
-        "device": str(encoder.device), "precision": _precision(encoder.device, cache_cfg),
-        "encoder_config": asdict(enc_cfg), "format": CACHE_FORMAT,
+        "device": str(encoder.device), "runtime": encoder.runtime,
+        "precision": _precision(encoder.device, cache_cfg), "encoder_config": asdict(enc_cfg), "format": CACHE_FORMAT,
     }
     io.write_json(out_dir / MANIFEST, manifest)
     log.info("encode_cache: %d frames in cache (%d encoded, %d/%d shards skipped), %s img/s, %.1f MB on disk",

@@ -127,3 +127,16 @@ def test_missing_or_corrupt_shards_are_named(collect_dir, tmp_path):
     with pytest.raises(EncodeCacheError, match="shard_00000.npz"):
         build_cache(collect_dir, out, ENC, CACHE, progress=False)
     assert not (out / "manifest.json").exists()  # nothing stale left for a later stage to read
+
+
+def test_openvino_cache_equals_the_torch_cache_and_the_manifest_says_which(collect_dir, tmp_path):
+    out = tmp_path / "encode_cache"
+    torch_cache = build_cache(collect_dir, out, ENC, CACHE, progress=False)
+    torch_tokens = [np.array(t) for t in load_cache(out).tokens]
+    assert torch_cache["runtime"] == "torch"
+    ov = build_cache(collect_dir, out, replace(ENC, runtime="openvino"), CACHE, progress=False)
+    assert ov["encoded_frames"] == 9  # another runtime, another key: every shard is rebuilt
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["runtime"] == "openvino" and manifest["encoder_config"]["runtime"] == "openvino"
+    for k, tokens in enumerate(load_cache(out).tokens):  # equal up to the fp16 storage rounding
+        np.testing.assert_allclose(tokens.astype(np.float32), torch_tokens[k].astype(np.float32), rtol=2e-3, atol=2e-3)

@@ -1,6 +1,7 @@
 """Frozen encoders: the pretrained weights are real, outputs have the contract's shapes, and the
 DINOv2 backbone loads the official checkpoint layout strictly."""
 import hashlib
+from dataclasses import replace
 
 import cv2
 import matplotlib.cbook as cbook
@@ -167,3 +168,59 @@ def test_configs_reject_bad_values():
         EncoderConfig(name="resnet50")
     with pytest.raises(ValueError, match="batch_size"):
         EncodeCacheConfig(batch_size=0)
+
+
+def rendered_frames(size, n=8):
+    """n ego views of the renderer's demo scene at size x size, the robot walking and turning."""
+    from socialwm.sim.config import CameraConfig
+    from socialwm.sim.demo import demo_scene
+    from socialwm.sim.render import EgoRenderer
+
+    ren = EgoRenderer(CameraConfig(width=size, height=size))
+    walls, tex, rgb, humans, hrgb = demo_scene(6)
+    return np.stack([ren.render(walls, tex, rgb, np.array([1.5 + 0.9 * i, 4.0 + 0.3 * np.sin(i), 0.8 * i]), humans,
+                                hrgb, style="home" if i % 2 else "transfer")[0] for i in range(n)])
+
+
+@pytest.mark.parametrize("image_size, frame_size", [(128, 128), (64, 48)])
+def test_openvino_runtime_equals_torch_eager(image_size, frame_size):
+    """Same weights through OpenVINO: tokens and global features of real rendered frames, at batch 8 and
+    batch 1, within 1e-4 of the largest torch feature (fp32 kernels that differ in summation order
+    stay ~1e-6 relative; a bf16 or fp16 path would be ~1e-2)."""
+    cfg = EncoderConfig(name="efficientnet_lite0", tokens=16, image_size=image_size, device="cpu")
+    eager, compiled = make_encoder(cfg), make_encoder(replace(cfg, runtime="openvino"))
+    assert (eager.runtime, compiled.runtime) == ("torch", "openvino")
+    assert compiled.describe()["runtime"] == "openvino" and compiled.weights_sha256 == eager.weights_sha256
+    frames = rendered_frames(frame_size)
+    with torch.inference_mode():
+        x = eager.preprocess(frames)
+        want, got = eager.features(x), compiled.features(x)
+        one = compiled.features(x[:1])
+    for w, g, g1 in zip(want, got, one):
+        assert g.shape == w.shape and g.dtype == torch.float32
+        tol = 1e-4 * float(w.abs().max())
+        assert float((g - w).abs().max()) <= tol and float((g1 - w[:1]).abs().max()) <= tol
+    with torch.inference_mode():  # forward / global_embedding take the same path
+        torch.testing.assert_close(compiled(x), got[0], rtol=0, atol=0)
+        torch.testing.assert_close(compiled.global_embedding(x), got[1], rtol=0, atol=0)
+
+
+def test_openvino_ir_is_saved_once_per_weights_and_size():
+    from socialwm.encoders.runtime import ir_cache_dir
+
+    enc = make_encoder(EncoderConfig(image_size=64, device="cpu", runtime="openvino"))
+    path = ir_cache_dir(enc)
+    assert (path / "model.xml").is_file() and (path / "model.bin").is_file()
+    assert enc.weights_sha256[:16] in path.name and "64px" in path.name
+    stamp = (path / "model.bin").stat().st_mtime_ns
+    make_encoder(EncoderConfig(image_size=64, device="cpu", runtime="openvino"))  # reads it back
+    assert (path / "model.bin").stat().st_mtime_ns == stamp
+    assert ir_cache_dir(EfficientNetLite0Encoder(tokens=4, image_size=64, pretrained=False)) is None
+
+
+def test_runtime_is_validated():
+    with pytest.raises(ValueError, match="runtime"):
+        EncoderConfig(runtime="tensorrt")
+    enc = EfficientNetLite0Encoder(tokens=4, image_size=64, pretrained=False)
+    with pytest.raises(ValueError, match="runtime"):
+        enc.use_runtime("onnxruntime")

@@ -5,7 +5,8 @@ An encoder maps uint8 RGB frames to spatial tokens:
     forward(x) -> tokens (B, M, C): the backbone's patch grid adaptively average-pooled to g x g = M
     global_embedding(x) -> (B, C): CLS token (ViT) or global average pool (CNN)
     features(x) -> (tokens, global) from one backbone pass.
-Subclasses implement ``backbone(x) -> (grid (B,C,h,w), global (B,C))``.
+Subclasses implement ``backbone(x) -> (grid (B,C,h,w), global (B,C))`` in torch; ``use_runtime``
+routes those passes through another CPU inference runtime (encoders/runtime.py).
 """
 from __future__ import annotations
 
@@ -41,6 +42,7 @@ class FrozenEncoder(nn.Module):
     dim: int = 0
     weights_path: str | None = None
     weights_sha256: str | None = None
+    runtime: str = "torch"
 
     def __init__(self, tokens: int, image_size: int):
         super().__init__()
@@ -52,6 +54,7 @@ class FrozenEncoder(nn.Module):
         self.image_size = image_size
         self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
+        self._compiled = None  # the backbone in another runtime (use_runtime), None = torch eager
 
     # -- freezing ---------------------------------------------------------------------------
     def freeze(self) -> "FrozenEncoder":
@@ -88,6 +91,24 @@ class FrozenEncoder(nn.Module):
                               align_corners=False, antialias=True)
         return (x - self.mean) / self.std
 
+    def use_runtime(self, runtime: str) -> "FrozenEncoder":
+        """'torch' (eager) or 'openvino' (CPU only: the backbone compiled from these weights)."""
+        if runtime == "openvino":
+            if self.device.type != "cpu":
+                raise ValueError(f"encoder.runtime=openvino runs on the CPU, not {self.device}")
+            from socialwm.encoders.runtime import OpenVINOBackbone
+            self._compiled = OpenVINOBackbone(self)
+        elif runtime != "torch":
+            raise ValueError(f"encoder.runtime={runtime!r}: must be 'torch' or 'openvino'")
+        else:
+            self._compiled = None
+        self.runtime = runtime
+        return self
+
+    def run_backbone(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``backbone`` in the encoder's runtime."""
+        return self.backbone(x) if self._compiled is None else self._compiled(x)
+
     # -- features -----------------------------------------------------------------------------
     def backbone(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """x (B,3,S,S) -> (grid (B,C,h,w) spatial features, global (B,C))."""
@@ -99,20 +120,20 @@ class FrozenEncoder(nn.Module):
 
     def features(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """One backbone pass -> (tokens (B,M,C), global (B,C))."""
-        grid, glob = self.backbone(x)
+        grid, glob = self.run_backbone(x)
         return self.pool_tokens(grid), glob
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """x (B,3,S,S) preprocessed -> tokens (B,M,C)."""
-        return self.pool_tokens(self.backbone(x)[0])
+        return self.pool_tokens(self.run_backbone(x)[0])
 
     def global_embedding(self, x: torch.Tensor) -> torch.Tensor:
         """x (B,3,S,S) preprocessed -> (B,C)."""
-        return self.backbone(x)[1]
+        return self.run_backbone(x)[1]
 
     def describe(self) -> dict:
         """What a manifest records about this encoder."""
         return {"encoder": self.name, "dim": self.dim, "tokens": self.tokens,
-                "image_size": self.image_size,
+                "image_size": self.image_size, "runtime": self.runtime,
                 "weights": {"file": os.path.basename(self.weights_path) if self.weights_path else None,
                             "sha256": self.weights_sha256}}

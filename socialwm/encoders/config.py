@@ -25,6 +25,8 @@ class EncoderConfig:
     'global' = one CLS / global-average-pool vector); the cache always stores both.
     dinov2_checkpoint: local path of the official ViT-S/14 backbone file (dinov2_vits14 only);
     device: 'auto' picks CUDA when available; dtype: storage dtype of cached features.
+    runtime: what runs the backbone on the CPU: 'torch' (eager) or 'openvino' (compiled from the same
+    weights, fp32, equal to torch within 1e-4 relative; docs/benchmarks.md); CUDA always runs torch.
     """
 
     name: str = field(default="efficientnet_lite0", metadata={"choices": list(ENCODER_NAMES)})
@@ -34,6 +36,7 @@ class EncoderConfig:
     dinov2_checkpoint: str = "checkpoints/dinov2_vits14_pretrain.pth"
     device: str = field(default="auto", metadata={"choices": ["auto", "cpu", "cuda"]})
     dtype: str = field(default="float16", metadata={"choices": ["float16"]})
+    runtime: str = field(default="torch", metadata={"choices": ["torch", "openvino"]})
 
     def __post_init__(self):
         check_bounds(self)

@@ -17,9 +17,11 @@ ENCODERS = {
 
 
 def make_encoder(cfg: EncoderConfig, device: str | torch.device | None = None) -> FrozenEncoder:
-    """Build the frozen encoder named by cfg on cfg.device (or the given device)."""
+    """Build the frozen encoder named by cfg on cfg.device (or the given device), its backbone in
+    cfg.runtime on the CPU (torch on CUDA)."""
     if cfg.name not in ENCODERS:
         raise ValueError(f"encoder.name={cfg.name!r}: must be one of {sorted(ENCODERS)}")
     enc = ENCODERS[cfg.name](cfg)
     dev = resolve_device(cfg.device) if device is None else torch.device(device)
-    return enc.to(dev)
+    enc = enc.to(dev)
+    return enc.use_runtime(cfg.runtime) if dev.type == "cpu" else enc
