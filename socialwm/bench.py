@@ -77,6 +77,47 @@ def bench_encoders(enc_cfg, sizes: list[int]) -> list[dict]:
     return out
 
 
+def bench_encoder_runtimes(enc_cfg, image_size: int = 128, batches=(1, 64), threads: int = 2,
+                           repeats: int = 7) -> list[dict]:
+    """images/s of preprocess + encode per CPU runtime (torch eager, openvino) on the same weights at
+    image_size, `threads` intra-op threads, interleaved in one process (median of `repeats` rounds,
+    each timing >= 32 images per batch size), with each row's ratio to torch eager at its batch."""
+    import torch
+
+    from socialwm.encoders.registry import make_encoder
+
+    torch.set_num_threads(threads)
+    frames = np.random.default_rng(0).integers(0, 256, (max(batches), image_size, image_size, 3), dtype=np.uint8)
+    encoders = {rt: make_encoder(dataclasses.replace(enc_cfg, image_size=image_size, device="cpu", runtime=rt))
+                for rt in ("torch", "openvino")}
+    rates = {(rt, b): [] for rt in encoders for b in batches}
+    with torch.inference_mode():
+        for _ in range(repeats):
+            for rt, enc in encoders.items():
+                for b in batches:
+                    calls = max(1, 32 // b)
+                    time.sleep(0.05)                     # the other runtime's threads stop spinning
+                    enc.features(enc.preprocess(frames[:b]))
+                    t0 = time.perf_counter()
+                    for _ in range(calls):
+                        enc.features(enc.preprocess(frames[:b]))
+                    rates[(rt, b)].append(b * calls / (time.perf_counter() - t0))
+    torch.set_num_threads(1)
+    return [dict(runtime=rt, image_size=image_size, batch=b, threads=threads, runs=repeats,
+                 images_per_s=statistics.median(rates[(rt, b)]),
+                 ratio_to_torch=statistics.median(rates[(rt, b)]) / statistics.median(rates[("torch", b)]))
+            for rt, b in rates]
+
+
+def encoder_runtimes_section(rows: list[dict]) -> list[str]:
+    r0 = rows[0]
+    return [f"## Frozen encoder per CPU runtime ({r0['image_size']} px, {r0['threads']} threads)", "",
+            f"Same weights, preprocess + encode, interleaved in this process, median of {r0['runs']} rounds.", "",
+            md_table(["runtime", "batch", "images/s", "ratio to torch eager"],
+                     [[r["runtime"], r["batch"], f"{r['images_per_s']:.1f}", f"{r['ratio_to_torch']:.2f}"]
+                      for r in rows]), ""]
+
+
 def planner_variants(params, artifacts_root: Path) -> dict[str, dict]:
     """The proposers to time, as the paper's planners table names them: CVAE always; MPC (CEM with
     the `ablations.cem` settings); Diffusion Policy once stage 07 has trained it."""
@@ -202,6 +243,8 @@ def main(argv=None):
     except ImportError as err:  # encoders not in this checkout
         print(f"skipping encoder benchmark: {err}")
 
+    runtime_rows = bench_encoder_runtimes(dataclasses.replace(params["encoder"], name="efficientnet_lite0"),
+                                          repeats=args.repeats)
     goals = {128: 800, 224: 250}
     lines = [f"# Benchmarks (profile `{args.profile}`)", "",
              f"Machine: {machine_description()}. Medians over {args.repeats} runs of {args.steps} steps, "
@@ -215,7 +258,7 @@ def main(argv=None):
              f"dataset ({PAPER_EPISODES} episodes, {PAPER_TRANSITIONS} transitions) on 2 cores: "
              f"**{projected_h:.2f} h**.", ""]
     if enc_rows:
-        lines += [f"## Frozen encoder (efficientnet_lite0, {cores} torch threads)", "",
+        lines += [f"## Frozen encoder (efficientnet_lite0, runtime {params['encoder'].runtime}, {cores} threads)", "",
                   md_table(["input", "images/s at batch 64", "latency at batch 1 [ms]"],
                            [[f"{r['size']}x{r['size']}", f"{r.get('images_per_s', float('nan')):.1f}",
                              f"{r.get('latency_ms', float('nan')):.2f}"] for r in enc_rows]), ""]
@@ -227,6 +270,7 @@ def main(argv=None):
             minutes = frames / own[0]["images_per_s"] / 60
             lines += [f"Encoding this profile's {frames} collected frames at {own[0]['size']}x{own[0]['size']} "
                       f"takes about **{minutes:.1f} min** at that rate (goal for the default profile: at most 10).", ""]
+    lines += encoder_runtimes_section(runtime_rows)
     planner = bench_planner(params, Path(args.artifacts) / args.profile, 40 if args.quick else 200,
                             args.repeats)
     if planner:
@@ -236,7 +280,8 @@ def main(argv=None):
     out = Path(args.reports) / args.profile / "bench.md"
     io.write_text(out, "\n".join(lines))
     io.write_json(out.with_suffix(".json"), dict(sim=sim_rows, collect_224=coll_224, projected_paper_collect_h=projected_h,
-                                                 encoders=enc_rows, planner=planner, machine=machine_description()))
+                                                 encoders=enc_rows, encoder_runtimes=runtime_rows, planner=planner,
+                                                 machine=machine_description()))
     print("\n".join(lines))
     print(f"wrote {out}")
 
