@@ -49,6 +49,7 @@ def convert(encoder):
     """The encoder's torch backbone -> an OpenVINO model (via torch.export), batch dynamic, S x S fixed."""
     import openvino as ov
 
+    os.environ.setdefault("OPENVINO_TELEMETRY_OPTOUT", "1")  # the converter reports usage unless told not to
     s = encoder.image_size
     with torch.no_grad():
         program = torch.export.export(_Backbone(encoder).eval(), (torch.zeros(2, 3, s, s),),
