@@ -19,6 +19,7 @@ import numpy as np
 import torch
 from torch import nn
 
+os.environ.setdefault("OPENVINO_TELEMETRY_OPTOUT", "1")  # `import openvino` starts usage reporting unless told not to
 PROBE_RTOL = 1e-4
 OPENVINO_CPU_CONFIG = {"PERFORMANCE_HINT": "LATENCY",
                        "INFERENCE_PRECISION_HINT": "f32",  # the default is bf16 on AMX / AVX512-bf16 CPUs
@@ -49,7 +50,6 @@ def convert(encoder):
     """The encoder's torch backbone -> an OpenVINO model (via torch.export), batch dynamic, S x S fixed."""
     import openvino as ov
 
-    os.environ.setdefault("OPENVINO_TELEMETRY_OPTOUT", "1")  # the converter reports usage unless told not to
     s = encoder.image_size
     with torch.no_grad():
         program = torch.export.export(_Backbone(encoder).eval(), (torch.zeros(2, 3, s, s),),
