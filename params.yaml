@@ -72,7 +72,7 @@ encoder:                   # frozen pretrained visual encoder (docs/method.md)
   variant: patch
   dinov2_checkpoint: checkpoints/dinov2_vits14_pretrain.pth
   device: auto
-  runtime: openvino        # on the CPU: openvino (the backbone compiled, fp32, ~3x torch eager) | torch; CUDA runs torch
+  runtime: torch           # on the CPU: torch (eager) | openvino (the backbone compiled, fp32, ~3x faster); CUDA runs torch
 
 encode_cache:              # stage 02
   batch_size: 64
@@ -294,6 +294,7 @@ profiles:
       calibration_episodes: 3
     encoder:
       image_size: 64
+      runtime: openvino      # as the default profile, so that `make test` runs it
     encode_cache:
       batch_size: 16
     world_model: {tokens: 4, dim: 32, layers: 1, heads: 2, history_len: 3, horizon_len: 3, action_emb_dim: 16, id_hidden: 64, id_token_dim: 8}
@@ -311,6 +312,7 @@ profiles:
                       goal_candidates: 6, cv_folds: 2, bootstrap: 50, dinov2_image_size: 28, progress: false}
     report: {videos: 1, video_max_frames: 12, video_size_px: 160, figure_dpi: 50, qualitative_examples: 1}
   default:   # scaled down for 2 CPU cores and a 25-minute training budget
+    encoder: {runtime: openvino}   # ~3x torch eager's images/s on 2 cores, equal within fp32 tolerance (docs/benchmarks.md)
     world_model: {tokens: 16, dim: 64, layers: 3, heads: 4, history_len: 4, horizon_len: 4}
     # lambda_id_imagined > 0 (not in the paper): the ID head also learns on imagined transitions, which the planner scores
     train_wm: {pretrain_epochs: 5, joint_epochs: 6, windows_per_epoch: 8000, lr: 0.001, lambda_id: 0.5, lambda_id_imagined: 0.5, sigreg_projections: 64, val_windows: 1000, max_train_minutes: 7.0}
