@@ -310,7 +310,8 @@ def summarise(entries: list[dict[str, Any]]) -> dict[str, Any]:
 
 def read_shard_meta(collect_dir: str | Path) -> list[dict[str, Any]]:
     """Load shards.json, naming the missing file and the stage to run when absent."""
-    return io.read_json(Path(collect_dir) / "shards.json", "collect shard index", "collect", fields=("shards",))["shards"]
+    return io.read_json(Path(collect_dir) / "shards.json", "collect shard index", "collect",
+                        fields=("shards",))["shards"]
 
 
 def decode_jpeg_rgb(jpeg: np.ndarray, frame_offsets: np.ndarray, i: int, where: str = "") -> np.ndarray:
@@ -335,4 +336,5 @@ def load_episode(shard_path: str | Path, e: int) -> dict[str, np.ndarray]:
     n = int(z["n_humans"][e])
     return dict(frames=frames, robot=z["robot"][s:t], humans=z["humans"][s:t, :n],
                 nominal=z["nominal"][s:t - 1], realized=z["realized"][s:t - 1],
-                blocked=z["blocked"][s:t - 1], wall_contact=z["wall_contact"][s:t - 1], goal=z["goal"][e], scene=str(z["scene"][e]))
+                blocked=z["blocked"][s:t - 1], wall_contact=z["wall_contact"][s:t - 1], goal=z["goal"][e],
+                scene=str(z["scene"][e]))

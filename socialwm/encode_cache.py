@@ -191,7 +191,8 @@ def build_cache(collect_dir, out_dir, enc_cfg: EncoderConfig, cache_cfg: EncodeC
         meta = io.read_json(meta_path, "cache shard record", "encode_cache", fields=("ep_frame_start",))
         entries.append({"file": str(tok_path.relative_to(out_dir)), "global_file": str(glob_path.relative_to(out_dir)),
                         "frames": int(s["frames"]), "frame_start": start, "source": s["file"],
-                        "source_sha256": s["sha256"], "episodes": int(s.get("episodes", len(meta["ep_frame_start"]) - 1)),
+                        "source_sha256": s["sha256"],
+                        "episodes": int(s.get("episodes", len(meta["ep_frame_start"]) - 1)),
                         "ep_frame_start": meta["ep_frame_start"]})
         start += int(s["frames"])
     if n_todo:

@@ -147,8 +147,8 @@ def load_npy(path: str | Path, what: str, stage: str | None = None, shape: tuple
     except (OSError, ValueError, EOFError) as err:
         raise artifact_error(path, f"truncated or corrupt {what} ({err})", stage) from None
     if (shape is not None and arr.shape != tuple(shape)) or (dtype is not None and arr.dtype != dtype):
-        raise artifact_error(path, f"corrupt {what}: shape {arr.shape} {arr.dtype}, expected "
-                                   f"{tuple(shape) if shape is not None else arr.shape} {np.dtype(dtype or arr.dtype)}", stage)
+        want = f"{tuple(shape) if shape is not None else arr.shape} {np.dtype(dtype or arr.dtype)}"
+        raise artifact_error(path, f"corrupt {what}: shape {arr.shape} {arr.dtype}, expected {want}", stage)
     return arr
 
 

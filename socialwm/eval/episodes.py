@@ -67,7 +67,8 @@ def load_or_make_episode_set(path, sim_cfg, family: str, n: int, seed: int) -> l
     if path.exists():
         data = io.read_json(path, "episode set", fields=("family", "seed", "sim_hash", "episodes"))
         try:
-            if (data["family"], data["seed"], data["sim_hash"], len(data["episodes"])) == (family, seed, sim_hash(cfg), n):
+            identity = (data["family"], data["seed"], data["sim_hash"], len(data["episodes"]))
+            if identity == (family, seed, sim_hash(cfg), n):
                 _check_specs(path, data["episodes"], cfg)
                 return data["episodes"]
         except TypeError as err:

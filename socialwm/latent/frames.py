@@ -94,7 +94,8 @@ def load_frame_table(collect_dir) -> FrameTable:
     try:
         files, splits = [e["file"] for e in entries], [e["split"] for e in entries]
     except (KeyError, TypeError) as err:
-        raise io.artifact_error(index_path, f"collect index in another format (a shard lacks {err})", "collect") from None
+        raise io.artifact_error(index_path, f"collect index in another format (a shard lacks {err})",
+                                "collect") from None
     cols = {k: [] for k in ("robot", "nominal", "realized", "has_next")}
     ep = {k: [] for k in ("shard", "lo", "hi", "split", "scene")}
     starts = [0]

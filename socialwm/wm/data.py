@@ -48,18 +48,19 @@ def open_split(collect_dir, cache_dir, split: str, with_humans: bool = False) ->
         if entry.get("split") != split:
             continue
         if entry["file"] not in by_source:
-            raise io.artifact_error(cache_dir / "manifest.json", f"no cached tokens for collect shard '{entry['file']}'",
-                                    "encode_cache", missing=True)
+            raise io.artifact_error(cache_dir / "manifest.json",
+                                    f"no cached tokens for collect shard '{entry['file']}'", "encode_cache", missing=True)
         path = collect_dir / entry["file"]
-        arrays = io.load_npz(path, "collect shard", "collect",
-                             keys=LABELS + ("ep_frame_start", "episode_id", "n_humans") + (("humans",) if with_humans else ()))
+        keys = LABELS + ("ep_frame_start", "episode_id", "n_humans") + (("humans",) if with_humans else ())
+        arrays = io.load_npz(path, "collect shard", "collect", keys=keys)
         humans = arrays["humans"].astype(np.float32) if with_humans else None
         tokens = cache.tokens[by_source[entry["file"]]]
         if len(tokens) != len(arrays["nominal"]):
             raise io.artifact_error(cache_dir / "manifest.json", f"cache shard for '{entry['file']}' has {len(tokens)} "
                                     f"frames, the collect shard {len(arrays['nominal'])}", "encode_cache")
         shards.append(Shard(file=entry["file"], tokens=tokens, humans=humans,
-                            nominal=arrays["nominal"].astype(np.float32), realized=arrays["realized"].astype(np.float32),
+                            nominal=arrays["nominal"].astype(np.float32),
+                            realized=arrays["realized"].astype(np.float32),
                             blocked=arrays["blocked"].astype(bool), has_next=arrays["has_next"].astype(bool),
                             robot=arrays["robot"].astype(np.float32),
                             ep_frame_start=arrays["ep_frame_start"].astype(np.int64),
