@@ -172,6 +172,7 @@ eval:                      # stages 05 / 06: closed loop, no keep-out gate (docs
   subgoal_spacing_m: 1.0   # topological-memory node spacing along the reference route
   seed: 0
   workers: 0               # 0 = one process per CPU core
+  batch_episodes: 1        # episodes per process stepped in lockstep (batched encoder / world model; 1 = one at a time)
   plot_episodes: 4
   progress: true
 

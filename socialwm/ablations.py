@@ -130,7 +130,7 @@ def closed_loop_rows(name: str, cfg: AblationsConfig, setup: EvalSetup, tau: flo
     for row, spec in specs.items():
         rows[row] = evaluate(spec, eval_sim_config(sim, "home"), episodes, cfg.goal, Path(out_dir) / name / slug(row),
                              ev.subgoal_spacing_m, ev.workers, planner.num_threads, ev.progress,
-                             thresholds(sim), reuse_from=reuse)
+                             thresholds(sim), reuse_from=reuse, batch_episodes=ev.batch_episodes)
         m = rows[row]
         setup.log.info("%s/%s: SR %.3f SPL %.3f PSC %.3f H-Coll %.3f latency %.1f ms", name, row, m["SR"], m["SPL"],
                        m["PSC"], m["H-Coll"], m["latency_ms"]["median"] or 0)

@@ -52,12 +52,13 @@ class FixedProposer:
     def __init__(self, chunks):
         self.chunks = torch.as_tensor(chunks, dtype=torch.float32)
 
-    def reset(self):
-        pass
+    def start(self, rng):
+        return None
 
-    def propose(self, z_hist, a_hist, k, score_fn):
-        self.scores = score_fn(self.chunks[:k])       # the task cost the policy hands every proposer
-        return self.chunks[:k]
+    def propose_batch(self, states, z_now, a_hist, k, score_fn):
+        chunks = self.chunks[:k].expand(len(states), *self.chunks[:k].shape)
+        self.scores = score_fn(chunks)[0]             # the task cost the policy hands every proposer
+        return chunks
 
 
 def chunk(fwd):
@@ -233,7 +234,7 @@ def test_the_shared_history_rollout_equals_the_batched_one(conditioning, n_ctx):
     chunks = (torch.rand(k, 5, 3) - 0.5) * 0.4          # H = 5 > T: the window slides past the history
     with torch.inference_mode():
         ref = wm.rollout(z_ctx.expand(k, *z_ctx.shape), a_ctx.expand(k, *a_ctx.shape), chunks)
-        got = shared_rollout(wm, z_ctx, a_ctx, chunks)
+        got = shared_rollout(wm, z_ctx[None], a_ctx[None], chunks[None])[0]
     assert got.shape == ref.shape == (k, 5, 4, 16)
     assert torch.allclose(got, ref, atol=1e-5, rtol=1e-5)
     assert not torch.allclose(got[0], got[1])            # the candidates do differ

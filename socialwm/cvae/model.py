@@ -37,6 +37,15 @@ CHECKPOINT_FORMAT = 1
 LOG_VAR_MIN, LOG_VAR_MAX = -10.0, 10.0
 
 
+def randn_rows(shape: tuple, generator, device=None) -> torch.Tensor:
+    """(B, *shape) standard normal draws, row b from generator[b] (a list: one torch.Generator, or None
+    for torch's global RNG, per row), so a row's draws do not depend on the other rows; generator a
+    single Generator or None: shape must start with B, drawn in one call."""
+    if isinstance(generator, (list, tuple)):
+        return torch.stack([torch.randn(shape, generator=g, device=device) for g in generator])
+    return torch.randn(shape, generator=generator, device=device)
+
+
 def mlp(n_in: int, hidden: int, n_out: int, layers: int, dropout: float) -> nn.Sequential:
     """`layers` hidden layers of width `hidden` with GELU, then a linear output."""
     mods, width = [], n_in
@@ -128,10 +137,12 @@ class CVAE(nn.Module):
         a_hist (B, t<=T-1, 3) the past nominal actions in physical units (NaN rows or t < T-1 = before
         the episode start); k candidates drawn from the prior u ~ N(0, temperature^2 I).
         include_mean: candidate 0 is the zero-noise decode D(0, c) (the prior's mode), the other k-1
-        are random. Returns (B, k, H, 3) physical units, clipped to the action bounds."""
+        are random; generator: one for the batch, or a list of B (one per context, `randn_rows`).
+        Returns (B, k, H, 3) physical units, clipped to the action bounds."""
         c = self.condition(z_t, a_hist)
         b = c.shape[0]
-        u = torch.randn(b, k, self.cfg.latent_dim, generator=generator, device=c.device) * temperature
+        shape = (k, self.cfg.latent_dim) if isinstance(generator, (list, tuple)) else (b, k, self.cfg.latent_dim)
+        u = randn_rows(shape, generator, c.device) * temperature
         if include_mean:
             u[:, 0] = 0.0
         chunk = self.decode(u, c[:, None].expand(b, k, c.shape[-1]))
@@ -167,17 +178,30 @@ def load_cvae(path, map_location="cpu") -> CVAE:
 
 class CVAEProposer:
     """K chunks from the CVAE prior, conditioned on the current latent and the last T-1 actions
-    (the planner's Proposer interface, socialwm.planner.social_wm)."""
+    (the planner's Proposer interface, socialwm.planner.social_wm). An episode's state is its
+    generator (None: torch's global RNG)."""
 
     def __init__(self, cvae: CVAE, history_len: int, temperature: float = 1.0, include_mean: bool = False):
         self.cvae, self.n_actions = cvae, max(history_len - 1, 0)
         self.temperature, self.include_mean = temperature, include_mean
+        self.state = None
+
+    def start(self, rng: torch.Generator | None) -> torch.Generator | None:
+        """An episode's state: the generator its prior samples come from."""
+        return rng
 
     def reset(self) -> None:
-        """A new episode: the CVAE keeps no state."""
+        """A new episode of `propose` (draws from torch's global RNG)."""
+        self.state = self.start(None)
+
+    def propose_batch(self, states: list, z_now: torch.Tensor, a_hist: torch.Tensor, k: int,
+                      score_fn=None) -> torch.Tensor:
+        """z_now (B, M, D), a_hist (B, t, 3) physical (NaN rows = before the episode start) -> (B, k, H, 3)
+        physical units, episode b's draws from states[b] (score_fn unused)."""
+        a = a_hist[:, max(0, a_hist.shape[1] - self.n_actions):] if self.n_actions else a_hist[:, :0]
+        return self.cvae.sample(z_now, a, k, include_mean=self.include_mean, temperature=self.temperature,
+                                generator=list(states))
 
     def propose(self, z_hist: torch.Tensor, a_hist: torch.Tensor, k: int, score_fn=None) -> torch.Tensor:
-        """z_hist (Tc, M, D), a_hist (Tc-1, 3) physical units -> (k, H, 3) physical units (score_fn unused)."""
-        a = a_hist[max(0, a_hist.shape[0] - self.n_actions):] if self.n_actions else a_hist[:0]  # CVAE pads short ones
-        return self.cvae.sample(z_hist[-1:], a[None], k, include_mean=self.include_mean,
-                                temperature=self.temperature)[0]
+        """z_hist (Tc, M, D), a_hist (Tc-1, 3) physical units -> (k, H, 3) physical units: one episode."""
+        return self.propose_batch([self.state], z_hist[-1:], a_hist[None], k)[0]

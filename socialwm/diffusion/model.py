@@ -33,7 +33,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from socialwm.checkpoints import load_checkpoint, save_checkpoint
-from socialwm.cvae.model import CVAE, mlp
+from socialwm.cvae.model import CVAE, mlp, randn_rows
 from socialwm.diffusion.config import DiffusionConfig
 from socialwm.wm.model import DEFAULT_ACTION_HIGH, DEFAULT_ACTION_LOW, ActionNormalizer
 
@@ -236,12 +236,15 @@ class DiffusionPolicy(nn.Module):
 
         z_t (B, M, D) current latents (`WorldModel.encode`); a_hist (B, t<=T-1, 3) past nominal actions,
         physical (NaN rows or t < T-1 = before the episode start); k candidates from k initial noises
-        (drawn from `generator`, on z_t's device, or torch's global RNG); steps: DDIM steps (default
-        cfg.inference_steps). Returns (B, k, H, 3) physical units, clipped to the action bounds."""
+        (drawn from `generator`, on z_t's device, or torch's global RNG; a list of B generators: one per
+        context, `randn_rows`); steps: DDIM steps (default cfg.inference_steps). Returns (B, k, H, 3)
+        physical units, clipped to the action bounds."""
         c = self.condition(z_t, a_hist)
         b = c.shape[0]
         c = c[:, None].expand(b, k, c.shape[-1]).reshape(b * k, -1)
-        x = torch.randn(b * k, self.horizon_len, ACTION_DIM, generator=generator, device=c.device)
+        per_row = isinstance(generator, (list, tuple))
+        x = randn_rows((k, self.horizon_len, ACTION_DIM) if per_row else (b * k, self.horizon_len, ACTION_DIM),
+                       generator, c.device).reshape(b * k, self.horizon_len, ACTION_DIM)
         timesteps = ddim_timesteps(self.cfg.train_steps, steps or self.cfg.inference_steps)
         for i, t in enumerate(timesteps):
             abar = self.alphas_cumprod[t]
@@ -276,15 +279,28 @@ def load_diffusion(path, map_location="cpu") -> DiffusionPolicy:
 
 class DiffusionProposer:
     """K chunks from the Diffusion Policy, conditioned on the current latent and the last T-1 actions
-    (the planner's Proposer interface, socialwm.planner.social_wm). steps: DDIM steps (None = the model's)."""
+    (the planner's Proposer interface, socialwm.planner.social_wm). steps: DDIM steps (None = the model's).
+    An episode's state is its generator (None: torch's global RNG)."""
 
     def __init__(self, model: DiffusionPolicy, history_len: int, steps: int | None = None):
         self.model, self.n_actions, self.steps = model.eval(), max(history_len - 1, 0), steps
+        self.state = None
+
+    def start(self, rng: torch.Generator | None) -> torch.Generator | None:
+        """An episode's state: the generator its initial noises come from."""
+        return rng
 
     def reset(self) -> None:
-        """A new episode: the policy keeps no state."""
+        """A new episode of `propose` (draws from torch's global RNG)."""
+        self.state = self.start(None)
+
+    def propose_batch(self, states: list, z_now: torch.Tensor, a_hist: torch.Tensor, k: int,
+                      score_fn=None) -> torch.Tensor:
+        """z_now (B, M, D), a_hist (B, t, 3) physical (NaN rows = before the episode start) -> (B, k, H, 3)
+        physical units, episode b's noises from states[b] (score_fn unused)."""
+        a = a_hist[:, max(0, a_hist.shape[1] - self.n_actions):] if self.n_actions else a_hist[:, :0]
+        return self.model.sample(z_now, a, k, generator=list(states), steps=self.steps)
 
     def propose(self, z_hist: torch.Tensor, a_hist: torch.Tensor, k: int, score_fn=None) -> torch.Tensor:
-        """z_hist (Tc, M, D), a_hist (Tc-1, 3) physical units -> (k, H, 3) physical units (score_fn unused)."""
-        a = a_hist[max(0, a_hist.shape[0] - self.n_actions):] if self.n_actions else a_hist[:0]
-        return self.model.sample(z_hist[-1:], a[None], k, steps=self.steps)[0]
+        """z_hist (Tc, M, D), a_hist (Tc-1, 3) physical units -> (k, H, 3) physical units: one episode."""
+        return self.propose_batch([self.state], z_hist[-1:], a_hist[None], k)[0]

@@ -24,7 +24,9 @@ class EvalConfig:
     split (0 = skip the zero-shot transfer run); image_episodes: the first N of the home episodes for
     the image goals (final_image, image_subgoal; 0 = all `episodes`), whose planning steps cost the
     most since most of their episodes run to the step limit; methods: which to run; subgoal_spacing_m: arc
-    length between topological-memory nodes; workers: processes (0 = one per core);
+    length between topological-memory nodes; workers: processes (0 = one per core); batch_episodes:
+    episodes each process steps in lockstep, batching the encoder and the world model across them
+    (1 = one at a time; the logs equal the one-at-a-time ones up to float rounding; docs/method.md);
     plot_episodes: episodes per method drawn in the report's top-down figure.
     """
 
@@ -35,6 +37,7 @@ class EvalConfig:
     subgoal_spacing_m: float = field(default=1.0, metadata={"min": 0.1, "max": 20.0})
     seed: int = field(default=0, metadata={"min": 0})
     workers: int = field(default=0, metadata={"min": 0, "max": 256})
+    batch_episodes: int = field(default=1, metadata={"min": 1, "max": 256})
     plot_episodes: int = field(default=4, metadata={"min": 0, "max": 64})
     progress: bool = True
 

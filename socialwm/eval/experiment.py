@@ -132,7 +132,8 @@ def run_goal(setup: EvalSetup, goal: str, family: str, methods: list[MethodSpec]
             continue                      # the baselines follow the route; goal images change nothing for them
         out = root / method.name
         results[method.name] = evaluate(method, cfg, episodes, goal, out, ev.subgoal_spacing_m, ev.workers,
-                                        planner.num_threads, ev.progress, thresholds(sim))
+                                        planner.num_threads, ev.progress, thresholds(sim),
+                                        batch_episodes=ev.batch_episodes)
         dirs[method.name] = out
         m = results[method.name]
         setup.log.info("%s/%s/%s: SR %.3f SPL %.3f PSC %.3f H-Coll %.3f timeout %.3f latency %.1f ms", family, goal,

@@ -5,9 +5,14 @@ moves: the goal, the reference route, the topological memory) and then asked for
 step from the latest observation and info dict of `SocialNavEnv` (mode 'eval'). Privileged
 baselines (ORCA) read human positions from `info`; Social-WM reads only `obs["rgb"]`, its pose
 and the goal (or the goal image).
+
+The runner steps B episodes in lockstep (`BatchPolicy`): `start(ctx)` returns an episode's state
+and `act_batch` answers for the B episodes at once (Social-WM batches its models across them);
+`PerEpisode` gives a per-episode Policy (A*, ORCA) that face, one copy of it per episode.
 """
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -54,3 +59,41 @@ class Policy(Protocol):
         """obs: the env observation (rgb (H, W, 3) uint8, pose (3,), goal (2,)); info: the env info
         dict of the last reset / step. Returns the nominal action (fwd_m, lat_m, yaw_rad)."""
         ...
+
+
+class BatchPolicy(Protocol):
+    """What the episode runner drives: B episodes in lockstep, each with its own state."""
+
+    name: str
+    needs_rgb: bool
+
+    def start(self, ctx: EpisodeContext) -> Any:
+        """A new episode's state."""
+        ...
+
+    def act_batch(self, states: list, obs: list[dict], infos: list[dict]) -> list[np.ndarray]:
+        """One nominal action per episode, for episodes that step together (`Policy.act`'s arguments)."""
+        ...
+
+    def episode_log(self, state) -> dict:
+        """The method's own per-episode log arrays (added to the episode's npz), possibly empty."""
+        ...
+
+
+class PerEpisode:
+    """A Policy whose act is cheap and whose episode state lives in the object (A*, ORCA) as a
+    BatchPolicy: each episode drives its own fresh copy of `policy`."""
+
+    def __init__(self, policy: Policy):
+        self.policy, self.name, self.needs_rgb = policy, policy.name, policy.needs_rgb
+
+    def start(self, ctx: EpisodeContext) -> Policy:
+        policy = copy.deepcopy(self.policy)
+        policy.reset(ctx)
+        return policy
+
+    def act_batch(self, states: list, obs: list[dict], infos: list[dict]) -> list[np.ndarray]:
+        return [p.act(o, i) for p, o, i in zip(states, obs, infos)]
+
+    def episode_log(self, state) -> dict:
+        return state.episode_log() if hasattr(state, "episode_log") else {}

@@ -1,11 +1,12 @@
-"""Imagine K candidate chunks from one shared history, computing what the candidates share once.
+"""Imagine K candidate chunks from each of B histories, computing what a history's candidates share once.
 
-`WorldModel.rollout` takes a batch of histories; the planner gives it K copies of one. With the
+`WorldModel.rollout` takes a batch of histories; the planner gives it K copies of each. With the
 predictor causal across frames, a frame's hidden states depend only on earlier frames, so the
 history frames before 'now' (their latents and the actions issued at them are the same for every
 candidate) have the same states at every layer for all K. Only 'now' (conditioned on the
 candidate's first action) and the imagined frames differ. `shared_rollout` runs the shared frames
-at batch 1 and the candidates' frames at batch K, attending to the shared keys and values. Over an
+at batch B (one per history) and the candidates' frames at batch B x K, attending to their history's
+shared keys and values (B episodes stepped in lockstep share one forward). Over an
 H = T = 4 rollout this is 86 frame passes instead of 128 at K = 8. Each step keeps only the window's
 last frame, so the last block computes its keys and values for every frame but its queries, attention
 output and MLP for that frame alone. The result equals `rollout` on the expanded history up to float
@@ -49,10 +50,11 @@ def _masks(pred, s: int, u: int, device):
 
 
 def _block(blk, xs, cs, xo, co, mask_s, mask_o, last_m: int = 0):
-    """One predictor block over shared tokens xs (1, S*M, D) (or None) and own tokens xo (B, U*M, D).
+    """One predictor block over shared tokens xs (B, S*M, D) (or None) and own tokens xo (B*K, U*M, D),
+    the K candidates of history b in rows b*K..b*K+K-1.
     last_m > 0: only the last frame's M = last_m tokens come out, (None, (B, M, D)); the other frames
     still give their keys and values, but their attention outputs and MLPs are skipped."""
-    b = xo.shape[0]
+    reps = xo.shape[0] // (xs.shape[0] if xs is not None else 1)      # K candidates per history
     if blk.adaln:
         ms = blk.modulation(cs).chunk(6, dim=-1) if xs is not None else None
         mo = blk.modulation(co).chunk(6, dim=-1)
@@ -65,8 +67,8 @@ def _block(blk, xs, cs, xo, co, mask_s, mask_o, last_m: int = 0):
     if xs is not None:
         qs, ks, vs = _qkv(blk.attn, hs)
         ys = None if last_m else _attend(blk.attn, qs, ks, vs, mask_s)
-        ko = torch.cat([ks.expand(b, *ks.shape[1:]), ko], dim=2)
-        vo = torch.cat([vs.expand(b, *vs.shape[1:]), vo], dim=2)
+        ko = torch.cat([ks.repeat_interleave(reps, dim=0), ko], dim=2)
+        vo = torch.cat([vs.repeat_interleave(reps, dim=0), vo], dim=2)
     if last_m:                                 # the last frame's queries, mask rows and conditions
         qo, mask_o, xo, xs = qo[:, :, -last_m:], mask_o[-last_m:], xo[:, -last_m:], None
         if blk.adaln:
@@ -88,8 +90,8 @@ def _block(blk, xs, cs, xo, co, mask_s, mask_o, last_m: int = 0):
 
 
 def _predict_last(wm: WorldModel, zs, as_, zo, ao) -> torch.Tensor:
-    """The predictor's output for the window's last frame (B, 1, M, D); the window is the shared frames
-    zs (1, S, M, D) (S may be 0) with their normalised actions as_, then the own frames zo (B, U, M, D), ao."""
+    """The predictor's output for the window's last frame (B*K, 1, M, D); the window is the shared frames
+    zs (B, S, M, D) (S may be 0) with their normalised actions as_, then the own frames zo (B*K, U, M, D), ao."""
     pred = wm.predictor
     s, (b, u, m, d) = zs.shape[1], zo.shape
     xo, co = _frames(pred, zo, ao, s)
@@ -106,18 +108,18 @@ def _predict_last(wm: WorldModel, zs, as_, zo, ao) -> torch.Tensor:
 
 
 def shared_rollout(wm: WorldModel, z_ctx: torch.Tensor, a_ctx: torch.Tensor, a_future: torch.Tensor) -> torch.Tensor:
-    """`wm.rollout` of K chunks from one history: z_ctx (Tc, M, D) observed latents (the last is 'now'),
-    a_ctx (Tc-1, 3) the actions between them, a_future (K, H, 3) the candidates (physical units).
-    Returns z_future (K, H, M, D)."""
-    tc = z_ctx.shape[0]
-    if a_ctx.shape[0] != tc - 1:
-        raise ValueError(f"a_ctx must hold Tc-1={tc - 1} actions, got {a_ctx.shape[0]}")
-    k_cand, h = a_future.shape[:2]
+    """`wm.rollout` of K chunks from each of B histories of one length: z_ctx (B, Tc, M, D) observed
+    latents (the last is 'now'), a_ctx (B, Tc-1, 3) the actions between them, a_future (B, K, H, 3) the
+    candidates (physical units). Returns z_future (B, K, H, M, D)."""
+    tc = z_ctx.shape[1]
+    if a_ctx.shape[1] != tc - 1:
+        raise ValueError(f"a_ctx must hold Tc-1={tc - 1} actions, got {a_ctx.shape[1]}")
+    b, k_cand, h = a_future.shape[:3]
     t_max = wm.cfg.history_len
     norm = wm.actions.normalize
-    shared_z, shared_a = z_ctx[None, :tc - 1], norm(a_ctx)[None]          # frames 0..Tc-2: every candidate's
-    own_z = z_ctx[None, tc - 1:].expand(k_cand, 1, *z_ctx.shape[1:])       # 'now' and the imagined frames
-    own_a = norm(a_future)
+    shared_z, shared_a = z_ctx[:, :tc - 1], norm(a_ctx)                  # frames 0..Tc-2: every candidate's
+    own_z = z_ctx[:, tc - 1:].repeat_interleave(k_cand, dim=0)            # 'now' and the imagined frames
+    own_a = norm(a_future).reshape(b * k_cand, h, 3)
     future = []
     for step in range(h):
         hi = tc + step                                                     # the window is frames [lo, hi)
@@ -129,13 +131,15 @@ def shared_rollout(wm: WorldModel, z_ctx: torch.Tensor, a_ctx: torch.Tensor, a_f
         z_next = _predict_last(wm, zs, as_, zo, ao)
         future.append(z_next)
         own_z = torch.cat([own_z, z_next], dim=1)
-    return torch.cat(future, dim=1)
+    return torch.cat(future, dim=1).reshape(b, k_cand, h, *z_ctx.shape[2:])
 
 
 def imagine_candidates(wm, z_hist: torch.Tensor, a_hist: torch.Tensor, chunks: torch.Tensor) -> torch.Tensor:
-    """(K, H, M, D) imagined latents of K chunks from one history: `shared_rollout` for a WorldModel,
-    the model's own `rollout` on K copies of the history for anything else with that vocabulary."""
+    """(B, K, H, M, D) imagined latents of K chunks (B, K, H, 3) from each of B histories of one length
+    (z_hist (B, Tc, M, D), a_hist (B, Tc-1, 3)): `shared_rollout` for a WorldModel, the model's own
+    `rollout` on K copies of each history for anything else with that vocabulary."""
     if isinstance(wm, WorldModel):
         return shared_rollout(wm, z_hist, a_hist, chunks)
-    n = chunks.shape[0]
-    return wm.rollout(z_hist.expand(n, *z_hist.shape), a_hist.expand(n, *a_hist.shape), chunks)
+    b, k = chunks.shape[:2]
+    out = wm.rollout(z_hist.repeat_interleave(k, dim=0), a_hist.repeat_interleave(k, dim=0), chunks.flatten(0, 1))
+    return out.reshape(b, k, *out.shape[1:])

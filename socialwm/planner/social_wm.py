@@ -13,11 +13,19 @@ lowest task cost is chosen and its first action executed. Goal settings:
   image's latent / to the next node image's latent (the node by the robot's position).
 
 The robot never sees human positions: only its camera, its pose and the goal.
+
+Batched episodes (docs/method.md). `act_batch` steps B episodes in lockstep: their B frames go
+through the encoder in one forward, the proposer draws for all B in one forward (CEM: one score
+call per iteration), and the B x K candidates through the world model rollout and the residual in
+one forward; each episode's history, subgoal tracking, selection and fallback are its own
+(`EpisodeState`), and its random draws come from its own generator, seeded from the episode's seed.
+`reset` / `act` are the B = 1 case.
 """
 from __future__ import annotations
 
 import dataclasses
-from typing import Callable, Protocol
+from dataclasses import dataclass, field
+from typing import Any, Callable, Protocol
 
 import cv2
 import numpy as np
@@ -34,16 +42,25 @@ from socialwm.planner.select import choose, image_cost, position_cost, safety_co
 
 
 class Proposer(Protocol):
-    """What proposes the K candidate chunks of a planning step (CVAE, Diffusion Policy, CEM)."""
+    """What proposes the K candidate chunks of a planning step (CVAE, Diffusion Policy, CEM).
+    `start` / `propose_batch` serve B episodes in lockstep; `reset` / `propose` are one episode's."""
 
     def reset(self) -> None:
-        """A new episode."""
+        """A new episode of `propose`."""
 
     def propose(self, z_hist: torch.Tensor, a_hist: torch.Tensor, k: int,
                 score_fn: Callable[[torch.Tensor], torch.Tensor]) -> torch.Tensor:
         """z_hist (Tc, M, D) latents, a_hist (Tc-1, 3) past actions [physical units] -> (k, H, 3) chunks
         [physical units]; score_fn: chunks (N, H, 3) -> (N,) task cost of their imagined futures, for
         a proposer that optimises it (CEM); the samplers ignore it."""
+
+    def start(self, rng: torch.Generator) -> Any:
+        """An episode's proposer state; its random draws come from `rng`."""
+
+    def propose_batch(self, states: list, z_now: torch.Tensor, a_hist: torch.Tensor, k: int,
+                      score_fn: Callable[[torch.Tensor], torch.Tensor]) -> torch.Tensor:
+        """B episodes: z_now (B, M, D) current latents, a_hist (B, T-1, 3) past actions (NaN rows before
+        the episode start) -> (B, k, H, 3); score_fn: chunks (B, N, H, 3) -> (B, N)."""
 
 
 # name -> (world model, planner config, device, checkpoints / configs by keyword) -> Proposer
@@ -55,6 +72,25 @@ PROPOSERS: dict[str, Callable[..., Proposer]] = {
     "diffusion": lambda wm, planner, device, src: DiffusionProposer(
         load_diffusion(src["diffusion_path"], map_location=device), wm.cfg.history_len),
 }
+
+
+@dataclass
+class EpisodeState:
+    """One episode of the Social-WM policy: ctx; rng: the generator of its random draws; proposal: the
+    proposer's state; z_hist (Tc, M, D) latents of the last frames; a_hist: the actions issued since
+    (float32 (3,), newest last); the goal latents; geodesic fields by target; the per-step log."""
+
+    ctx: EpisodeContext
+    rng: torch.Generator
+    proposal: Any = None
+    z_hist: torch.Tensor | None = None
+    a_hist: list = field(default_factory=list)
+    z_goal_final: torch.Tensor | None = None
+    z_nodes: torch.Tensor | None = None
+    fields: dict = field(default_factory=dict)         # geodesic distance fields by target (-1 = the goal)
+    log: dict = field(default_factory=lambda: {k: [] for k in ("c_safe_selected", "n_admissible", "fallback",
+                                                                   "subgoal_index")})
+    last_plan: dict | None = None
 
 
 class SocialWMPolicy:
@@ -75,7 +111,7 @@ class SocialWMPolicy:
         self.history_len = wm.cfg.history_len
         self.dtype = wm.predictor.head.weight.dtype
         self.device = wm.predictor.head.weight.device
-        self.ctx = None
+        self.state = None                      # the episode of reset / act
 
     # ---- latents -----------------------------------------------------------------------------
     def _jpeg(self, rgb: np.ndarray) -> np.ndarray:
@@ -92,79 +128,111 @@ class SocialWMPolicy:
         return self.wm.encode(tokens.to(self.dtype))
 
     # ---- Policy ------------------------------------------------------------------------------
-    def reset(self, ctx: EpisodeContext) -> None:
-        self.ctx = ctx
-        self.proposer.reset()
-        self.z_hist, self.a_hist = None, []
-        self.z_goal_final = self.z_nodes = None
+    def start(self, ctx: EpisodeContext) -> EpisodeState:
+        """A new episode's state; its draws come from a generator seeded with the episode's seed."""
+        rng = torch.Generator().manual_seed(int(ctx.spec.get("seed", 0)))
+        state = EpisodeState(ctx, rng, self.proposer.start(rng))
         if "final" in ctx.goal_images:
-            self.z_goal_final = self.encode_images(ctx.goal_images["final"][None])[0]
+            state.z_goal_final = self.encode_images(ctx.goal_images["final"][None])[0]
         if "nodes" in ctx.goal_images:
-            self.z_nodes = self.encode_images(ctx.goal_images["nodes"])
-        self._fields = {}                      # geodesic distance fields by target (-1 = the goal)
-        self._log = {k: [] for k in ("c_safe_selected", "n_admissible", "fallback", "subgoal_index")}
-        self.last_plan = None
+            state.z_nodes = self.encode_images(ctx.goal_images["nodes"])
+        return state
 
-    def episode_log(self) -> dict:
+    def reset(self, ctx: EpisodeContext) -> None:
+        self.state = self.start(ctx)
+
+    def episode_log(self, state: EpisodeState | None = None) -> dict:
+        log = (state or self.state).log
         return {k: np.asarray(v, np.float32 if k == "c_safe_selected" else np.int32 if k != "fallback" else bool)
-                for k, v in self._log.items()}
+                for k, v in log.items()}
 
-    def _task_cost(self, pose, chunks, z_future):
-        goal, ctx = GOAL_SETTINGS[self.ctx.goal_setting], self.ctx
+    def _task_cost(self, state: EpisodeState, pose, chunks, z_future):
+        goal, ctx = GOAL_SETTINGS[state.ctx.goal_setting], state.ctx
         node, target_xy = -1, ctx.goal_xy
         if goal.subgoals:
             node, target_xy = ctx.memory.subgoal(pose[:2])
         if goal.target == "position":
-            return position_cost(pose, chunks, target_xy, self._field(node, target_xy)), node
-        z_goal = self.z_nodes[node] if goal.subgoals else self.z_goal_final
+            return position_cost(pose, chunks, target_xy, self._field(state, node, target_xy)), node
+        z_goal = state.z_nodes[node] if goal.subgoals else state.z_goal_final
         return image_cost(z_future, z_goal), node
 
-    def _field(self, key: int, target_xy):
+    def _field(self, state: EpisodeState, key: int, target_xy):
         """The geodesic distance field to a position target (None for the Euclidean cost)."""
         if self.position_distance == "euclidean":
             return None
-        if key == -1 and self.ctx.goal_field is not None:
-            return self.ctx.goal_field
-        if self.ctx.nav_grid is None:
+        if key == -1 and state.ctx.goal_field is not None:
+            return state.ctx.goal_field
+        if state.ctx.nav_grid is None:
             raise ValueError("position_distance 'geodesic' needs the scene map (EpisodeContext.nav_grid)")
-        if key not in self._fields:
+        if key not in state.fields:
             from socialwm.sim.geodesic import distance_field
-            self._fields[key] = distance_field(self.ctx.nav_grid, np.asarray(target_xy, np.float64))
-        return self._fields[key]
+            state.fields[key] = distance_field(state.ctx.nav_grid, np.asarray(target_xy, np.float64))
+        return state.fields[key]
 
     @torch.inference_mode()
+    def plan_batch(self, states: list[EpisodeState], obs: list[dict]) -> list[dict]:
+        """One propose-imagine-evaluate-select cycle for B episodes from their observations; their plans."""
+        z_now = self.encode_images([o["rgb"] for o in obs])                                  # (B, M, D)
+        a_ctx, a_pad = [], []
+        for s, z in zip(states, z_now):
+            s.z_hist = z[None] if s.z_hist is None else torch.cat([s.z_hist, z[None]])[-self.history_len:]
+            n_ctx = s.z_hist.shape[0]
+            a = np.asarray(s.a_hist[len(s.a_hist) - (n_ctx - 1):], np.float32).reshape(-1, 3)
+            a_ctx.append(torch.tensor(a, dtype=self.dtype, device=self.device))
+            pad = np.full((self.history_len - 1 - len(a), 3), np.nan, np.float32)             # before the start
+            a_pad.append(torch.tensor(np.concatenate([pad, a]), dtype=self.dtype, device=self.device))
+        poses = [np.asarray(o["pose"], np.float64) for o in obs]
+        groups: dict[int, list[int]] = {}                  # the rollout batches histories of one length
+        for i, s in enumerate(states):
+            groups.setdefault(s.z_hist.shape[0], []).append(i)
+
+        def imagine(c: torch.Tensor) -> torch.Tensor:                                   # (B, N, H, M, D)
+            out = [None] * len(states)
+            for idx in groups.values():
+                z = imagine_candidates(self.wm, torch.stack([states[i].z_hist for i in idx]),
+                                       torch.stack([a_ctx[i] for i in idx]), c[idx])
+                for j, i in enumerate(idx):
+                    out[i] = z[j]
+            return torch.stack(out)
+
+        def score(c: torch.Tensor) -> torch.Tensor:                                     # (B, N)
+            z = imagine(c)
+            return torch.stack([self._task_cost(s, p, c[i], z[i])[0] for i, (s, p) in enumerate(zip(states, poses))])
+
+        chunks = self.proposer.propose_batch([s.proposal for s in states], z_now, torch.stack(a_pad), self.k, score)
+        chunks = chunks.to(self.dtype)                                                       # (B, K, H, 3)
+        z_future = imagine(chunks)                                                           # (B, K, H, M, D)
+        c_safe = safety_cost(self.wm, z_now.repeat_interleave(self.k, dim=0), chunks.flatten(0, 1),
+                             z_future.flatten(0, 1), self.safety_metric).view(len(states), self.k)
+        plans = []
+        for i, (s, pose) in enumerate(zip(states, poses)):
+            cost, node = self._task_cost(s, pose, chunks[i], z_future[i])
+            index, admissible = choose(c_safe[i], cost, self.tau, self.fallback)
+            plans.append({"chunks": chunks[i], "z_future": z_future[i], "c_safe": c_safe[i], "cost": cost,
+                          "index": index, "admissible": admissible, "node": node})
+        return plans
+
     def plan(self, obs: dict) -> dict:
-        """One propose-imagine-evaluate-select cycle from an observation; returns the plan."""
-        z_now = self.encode_images(obs["rgb"][None])[0]
-        self.z_hist = z_now[None] if self.z_hist is None else torch.cat([self.z_hist, z_now[None]])[-self.history_len:]
-        n_ctx = self.z_hist.shape[0]
-        a_hist = torch.tensor(np.asarray(self.a_hist[len(self.a_hist) - (n_ctx - 1):], np.float32).reshape(-1, 3),
-                              dtype=self.dtype, device=self.device)
-        pose = np.asarray(obs["pose"], np.float64)
+        """The plan of `reset`'s episode (`plan_batch` at B = 1)."""
+        return self.plan_batch([self.state], [obs])[0]
 
-        def imagine(c: torch.Tensor) -> torch.Tensor:                                      # (N, H, M, D)
-            return imagine_candidates(self.wm, self.z_hist, a_hist, c)
-
-        chunks = self.proposer.propose(self.z_hist, a_hist, self.k, lambda c: self._task_cost(pose, c, imagine(c))[0])
-        chunks = chunks.to(self.dtype)                                                        # (K, H, 3)
-        z_future = imagine(chunks)                                                            # (K, H, M, D)
-        c_safe = safety_cost(self.wm, z_now, chunks, z_future, self.safety_metric)
-        cost, node = self._task_cost(pose, chunks, z_future)
-        index, admissible = choose(c_safe, cost, self.tau, self.fallback)
-        return {"chunks": chunks, "z_future": z_future, "c_safe": c_safe, "cost": cost, "index": index,
-                "admissible": admissible, "node": node}
+    def act_batch(self, states: list[EpisodeState], obs: list[dict], infos: list[dict]) -> list[np.ndarray]:
+        """The nominal actions (fwd_m, lat_m, yaw_rad) of B episodes stepped together (infos unused)."""
+        actions = []
+        for s, plan in zip(states, self.plan_batch(states, obs)):
+            s.last_plan, index = plan, plan["index"]
+            action = np.zeros(3) if index is None else plan["chunks"][index, 0].double().cpu().numpy()
+            s.a_hist.append(action.astype(np.float32))
+            s.a_hist = s.a_hist[-self.history_len:]
+            s.log["c_safe_selected"].append(float(plan["c_safe"][index]) if index is not None else float("nan"))
+            s.log["n_admissible"].append(int(plan["admissible"].sum()))
+            s.log["fallback"].append(index is None or not bool(plan["admissible"][index]))
+            s.log["subgoal_index"].append(int(plan["node"]))
+            actions.append(action)
+        return actions
 
     def act(self, obs: dict, info: dict) -> np.ndarray:
-        plan = self.last_plan = self.plan(obs)
-        index = plan["index"]
-        action = np.zeros(3) if index is None else plan["chunks"][index, 0].double().cpu().numpy()
-        self.a_hist.append(action.astype(np.float32))
-        self.a_hist = self.a_hist[-self.history_len:]
-        self._log["c_safe_selected"].append(float(plan["c_safe"][index]) if index is not None else float("nan"))
-        self._log["n_admissible"].append(int(plan["admissible"].sum()))
-        self._log["fallback"].append(index is None or not bool(plan["admissible"][index]))
-        self._log["subgoal_index"].append(int(plan["node"]))
-        return action
+        return self.act_batch([self.state], [obs], [info])[0]
 
 
 def build_social_wm(sim_cfg, encoder_cfg, wm_path: str, cvae_path: str, planner_cfg, tau: float | None,
