@@ -160,6 +160,67 @@ def planner_section(planner: dict) -> list[str]:
                       for r in planner["rows"]]), ""]
 
 
+def bench_closed_loop(params, artifacts_root: Path, batch: int, repeats: int, max_steps: int = 50,
+                      goal: str = "image_subgoal") -> dict:
+    """Closed-loop throughput [episode-steps/s] of Social-WM (CVAE) in one process at the eval workers'
+    torch threads: the per-episode runner (B = 1) against the lockstep one (B = `batch`), alternating,
+    median of `repeats`; each run plays the first 2 x batch fixed test episodes of `goal`, capped at
+    `max_steps` steps (episode starts included). {"skipped": why} without stages 03 / 04's checkpoints."""
+    import torch
+
+    from socialwm.eval.episodes import eval_sim_config, make_episode_set
+    from socialwm.eval.runner import MethodSpec, build_policy, run_episodes
+    from socialwm.sim.env import SocialNavEnv
+
+    wm_path = artifacts_root / "train_wm" / "social_wm" / "model.pt"
+    cvae_path = artifacts_root / "train_cvae" / "model.pt"
+    if not (wm_path.is_file() and cvae_path.is_file()):
+        return {"skipped": f"no trained checkpoints under {artifacts_root} (stages 03 / 04); run `make all "
+                           f"PROFILE=...` first, or `make bench PROFILE=test` after `make all PROFILE=test`"}
+    calib = artifacts_root / "eval" / "planner_calibration.json"
+    tau = io.read_json(calib, "planner calibration")["tau"] if calib.exists() else 1.0
+    sim = eval_sim_config(params["sim"], "home")
+    sim = dataclasses.replace(sim, episode=dataclasses.replace(sim.episode, max_steps=min(max_steps, sim.episode.max_steps)))
+    episodes = make_episode_set(params["sim"], "home", 2 * batch, params["eval"].seed)["episodes"]
+    threads = max(params["planner"].num_threads, 1)
+    torch.set_num_threads(threads)
+    policy = build_policy(MethodSpec("social_wm", dict(
+        encoder_cfg=params["encoder"], planner_cfg=params["planner"], tau=tau, jpeg_quality=params["collect"].jpeg_quality,
+        wm_path=str(wm_path), cvae_path=str(cvae_path))), sim)
+    envs = [SocialNavEnv(sim, mode="eval") for _ in range(batch)]
+    spacing = params["eval"].subgoal_spacing_m
+    rates: dict[int, list[float]] = {1: [], batch: []}
+    for _ in range(repeats):
+        for b in (1, batch):
+            t0, steps = time.perf_counter(), 0
+            for _, log in run_episodes(envs[:b], policy, episodes, goal, spacing):
+                steps += len(log["actions"])
+            rates[b].append(steps / (time.perf_counter() - t0))
+    for env in envs:
+        env.close()
+    torch.set_num_threads(1)
+    one, many = statistics.median(rates[1]), statistics.median(rates[batch])
+    return dict(method="social_wm (CVAE)", goal=goal, batch_episodes=batch, episodes=len(episodes),
+                max_steps=sim.episode.max_steps, torch_threads=threads, runs=repeats,
+                per_episode_steps_per_s=one, batched_steps_per_s=many, batched_ratio=many / one)
+
+
+def closed_loop_section(closed: dict) -> list[str]:
+    if "skipped" in closed:
+        return ["## Closed-loop throughput", "", f"Skipped: {closed['skipped']}.", ""]
+    c = closed
+    return ["## Closed-loop throughput (Social-WM, CVAE proposer)", "",
+            f"Episode-steps per second of one evaluation process ({c['torch_threads']} torch thread(s)), "
+            f"`{c['goal']}`, the first {c['episodes']} fixed test episodes capped at {c['max_steps']} steps "
+            f"(episode starts included), median of {c['runs']} alternating runs. The per-episode runner steps one "
+            f"episode at a time (`eval.batch_episodes: 1`); the batched one steps {c['batch_episodes']} in lockstep, "
+            "one encoder / proposer / world-model forward for all of them. Goal: batched >= 4x.", "",
+            md_table(["runner", "episodes in lockstep", "episode-steps/s", "ratio"],
+                     [["per-episode", 1, f"{c['per_episode_steps_per_s']:.1f}", "1.00"],
+                      ["batched", c["batch_episodes"], f"{c['batched_steps_per_s']:.1f}", f"{c['batched_ratio']:.2f}"]]),
+            ""]
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description="Social-WM benchmarks")
     parser.add_argument("--profile", default="default")
@@ -169,6 +230,8 @@ def main(argv=None):
     parser.add_argument("--steps", type=int, default=1500)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--quick", action="store_true", help="few steps (smoke test of the benchmark itself)")
+    parser.add_argument("--batch", type=int, default=0,
+                        help="episodes in lockstep for the closed-loop throughput (0 = eval.batch_episodes, or 8 if 1)")
     parser.add_argument("--planner-only", action="store_true",
                         help="only the planning-step latency -> reports/<profile>/bench_planner.{md,json}")
     args = parser.parse_args(argv)
@@ -233,10 +296,15 @@ def main(argv=None):
         lines += planner_section(planner)
     else:
         lines += ["## Social-WM planning step", "", "Skipped: run stages 03 and 04 first (make train_cvae).", ""]
+    batch = args.batch or (params["eval"].batch_episodes if params["eval"].batch_episodes > 1 else 8)
+    closed_loop = bench_closed_loop(params, Path(args.artifacts) / args.profile, batch, 1 if args.quick else 3,
+                                    20 if args.quick else 50)
+    lines += closed_loop_section(closed_loop)
     out = Path(args.reports) / args.profile / "bench.md"
     io.write_text(out, "\n".join(lines))
     io.write_json(out.with_suffix(".json"), dict(sim=sim_rows, collect_224=coll_224, projected_paper_collect_h=projected_h,
-                                                 encoders=enc_rows, planner=planner, machine=machine_description()))
+                                                 encoders=enc_rows, planner=planner, closed_loop=closed_loop,
+                                                 machine=machine_description()))
     print("\n".join(lines))
     print(f"wrote {out}")
 
