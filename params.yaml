@@ -324,7 +324,9 @@ profiles:
     planner: {proposal_temperature: 2.0, safety_metric: xy_whitened, position_distance: geodesic,
               tau_rule: blocked_recall, tau_blocked_recall: 0.9}
     # image goals on the first 40 episodes: most of them run to the 500-step limit (~5 min per goal on 2 cores)
-    eval: {transfer_episodes: 50, image_episodes: 40}
+    # 16 episodes per worker in lockstep: 1.7x the per-episode runner's episode-steps/s at this model size
+    # (8: 1.6x; the encoder and the world model are compute-bound on a CPU core, docs/benchmarks.md)
+    eval: {transfer_episodes: 50, image_episodes: 40, batch_episodes: 16}
     # 10 episodes per closed-loop ablation row (the first 10 of the image goals'); CEM at 16 / 2 / 4 is ~3x the
     # CVAE's planning cost here (LeWM's 300 / 30 / 30 would take ~1 min per step on 2 cores)
     ablations: {episodes: 10, cem: {samples: 16, iterations: 2, elites: 4}}

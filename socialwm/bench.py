@@ -180,13 +180,14 @@ def bench_closed_loop(params, artifacts_root: Path, batch: int, repeats: int, ma
     calib = artifacts_root / "eval" / "planner_calibration.json"
     tau = io.read_json(calib, "planner calibration")["tau"] if calib.exists() else 1.0
     sim = eval_sim_config(params["sim"], "home")
-    sim = dataclasses.replace(sim, episode=dataclasses.replace(sim.episode, max_steps=min(max_steps, sim.episode.max_steps)))
+    cap = min(max_steps, sim.episode.max_steps)
+    sim = dataclasses.replace(sim, episode=dataclasses.replace(sim.episode, max_steps=cap))
     episodes = make_episode_set(params["sim"], "home", 2 * batch, params["eval"].seed)["episodes"]
     threads = max(params["planner"].num_threads, 1)
     torch.set_num_threads(threads)
     policy = build_policy(MethodSpec("social_wm", dict(
-        encoder_cfg=params["encoder"], planner_cfg=params["planner"], tau=tau, jpeg_quality=params["collect"].jpeg_quality,
-        wm_path=str(wm_path), cvae_path=str(cvae_path))), sim)
+        encoder_cfg=params["encoder"], planner_cfg=params["planner"], tau=tau,
+        jpeg_quality=params["collect"].jpeg_quality, wm_path=str(wm_path), cvae_path=str(cvae_path))), sim)
     envs = [SocialNavEnv(sim, mode="eval") for _ in range(batch)]
     spacing = params["eval"].subgoal_spacing_m
     rates: dict[int, list[float]] = {1: [], batch: []}
@@ -217,7 +218,8 @@ def closed_loop_section(closed: dict) -> list[str]:
             "one encoder / proposer / world-model forward for all of them. Goal: batched >= 4x.", "",
             md_table(["runner", "episodes in lockstep", "episode-steps/s", "ratio"],
                      [["per-episode", 1, f"{c['per_episode_steps_per_s']:.1f}", "1.00"],
-                      ["batched", c["batch_episodes"], f"{c['batched_steps_per_s']:.1f}", f"{c['batched_ratio']:.2f}"]]),
+                      ["batched", c["batch_episodes"], f"{c['batched_steps_per_s']:.1f}",
+                       f"{c['batched_ratio']:.2f}"]]),
             ""]
 
 

@@ -112,7 +112,8 @@ class CEMProposer:
             cand = torch.stack(cand)                                            # (B, N, H, 3)
             cost = score_fn(actions.denormalize(cand.to(device)))
             if cost.shape != (b, cfg.samples):
-                raise ValueError(f"CEM: score_fn must return ({cfg.samples},) costs per episode, got {tuple(cost.shape)}")
+                raise ValueError(f"CEM: score_fn must return ({cfg.samples},) costs per episode, "
+                                 f"got {tuple(cost.shape)}")
             cost = torch.nan_to_num(cost.detach().float().cpu(), nan=float("inf"))
             order = torch.argsort(cost, dim=1, stable=True)
             if it == cfg.iterations - 1:
