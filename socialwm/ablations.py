@@ -141,6 +141,9 @@ def closed_loop_rows(name: str, cfg: AblationsConfig, setup: EvalSetup, tau: flo
     if name == "planners":
         notes.append("Latency: median planning step on this machine (encoder included), every row measured by the "
                      "same evaluation code; the CVAE row's logs are stage 06's where the run is identical.")
+        if ev.batch_episodes > 1:
+            notes.append(f"{ev.batch_episodes} episodes per worker stepped in lockstep: an episode's step latency "
+                         "is the lockstep step's wall time divided by its episodes (`make bench` times batch 1).")
     else:
         notes.append("Rows without safety evaluation admit every candidate (tau = none); 'Latent WM' plans on the "
                      "world model trained without the ID loss (train_wm variant latent_wm).")
