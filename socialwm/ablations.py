@@ -130,7 +130,7 @@ def closed_loop_rows(name: str, cfg: AblationsConfig, setup: EvalSetup, tau: flo
     for row, spec in specs.items():
         rows[row] = evaluate(spec, eval_sim_config(sim, "home"), episodes, cfg.goal, Path(out_dir) / name / slug(row),
                              ev.subgoal_spacing_m, ev.workers, planner.num_threads, ev.progress,
-                             thresholds(sim), reuse_from=reuse)
+                             thresholds(sim), reuse_from=reuse, batch_episodes=ev.batch_episodes)
         m = rows[row]
         setup.log.info("%s/%s: SR %.3f SPL %.3f PSC %.3f H-Coll %.3f latency %.1f ms", name, row, m["SR"], m["SPL"],
                        m["PSC"], m["H-Coll"], m["latency_ms"]["median"] or 0)
@@ -141,6 +141,9 @@ def closed_loop_rows(name: str, cfg: AblationsConfig, setup: EvalSetup, tau: flo
     if name == "planners":
         notes.append("Latency: median planning step on this machine (encoder included), every row measured by the "
                      "same evaluation code; the CVAE row's logs are stage 06's where the run is identical.")
+        if ev.batch_episodes > 1:
+            notes.append(f"{ev.batch_episodes} episodes per worker stepped in lockstep: an episode's step latency "
+                         "is the lockstep step's wall time divided by its episodes (`make bench` times batch 1).")
     else:
         notes.append("Rows without safety evaluation admit every candidate (tau = none); 'Latent WM' plans on the "
                      "world model trained without the ID loss (train_wm variant latent_wm).")
