@@ -184,7 +184,8 @@ def bench_planner(params, artifacts_root: Path, steps: int, repeats: int) -> dic
     env.close()
     torch.set_num_threads(1)
     paper = paper_numbers()["efficiency"]
-    return {"rows": rows, "goal_ms": PAPER_PLANNING_MS, "paper_ms": paper["latency_ms"], "paper_device": paper["device"]}
+    return {"rows": rows, "goal_ms": PAPER_PLANNING_MS, "paper_ms": paper["latency_ms"],
+            "paper_device": paper["device"]}
 
 
 def planner_section(planner: dict) -> list[str]:
@@ -348,10 +349,10 @@ def main(argv=None):
     lines += closed_loop_section(closed_loop)
     out = Path(args.reports) / args.profile / "bench.md"
     io.write_text(out, "\n".join(lines))
-    io.write_json(out.with_suffix(".json"), dict(sim=sim_rows, collect_224=coll_224, projected_paper_collect_h=projected_h,
-                                                 encoders=enc_rows, encoder_runtimes=runtime_rows, planner=planner,
-                                                 closed_loop=closed_loop,
-                                                 machine=machine_description()))
+    io.write_json(out.with_suffix(".json"), dict(sim=sim_rows, collect_224=coll_224,
+                                                 projected_paper_collect_h=projected_h, encoders=enc_rows,
+                                                 encoder_runtimes=runtime_rows, planner=planner,
+                                                 closed_loop=closed_loop, machine=machine_description()))
     print("\n".join(lines))
     print(f"wrote {out}")
 

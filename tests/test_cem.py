@@ -36,7 +36,8 @@ def test_cem_finds_the_minimum_of_a_quadratic_cost_and_returns_the_k_cheapest_so
     assert (NORM.normalize(out[0]) - NORM.normalize(target)).abs().max() < 0.05
     costs = score(out)
     assert torch.all(costs[1:] >= costs[:-1]) and torch.allclose(costs, cem.last_costs)
-    assert len(seen) == CFG.iterations + 1 and all(s.shape == (CFG.samples, H, 3) for s in seen[:-1])  # one batch per iteration
+    # one batch per iteration
+    assert len(seen) == CFG.iterations + 1 and all(s.shape == (CFG.samples, H, 3) for s in seen[:-1])
 
 
 def test_every_scored_and_returned_chunk_stays_inside_the_action_bounds():

@@ -52,7 +52,8 @@ REDO = {
     "train_cvae": ["train_cvae"],
     "eval_position": ["eval_position", "eval/final_position/astar", "eval/position_subgoal/orca"],
     "eval_image": ["eval_image", "eval/final_image"],
-    "ablations": ["ablations/summary.json", "ablations/goals.json", "ablations/planners.json", "ablations/planners/mpc"],
+    "ablations": ["ablations/summary.json", "ablations/goals.json", "ablations/planners.json",
+                  "ablations/planners/mpc"],
     "report": ["report"],
 }
 # run-to-run noise, not outputs: timings and where a run happened
@@ -284,7 +285,8 @@ def test_make_rebuilds_a_corrupt_shard_it_names(chain, tmp_path, ledger):
     src, _, _ = chain
     ok = proc.returncode == 0 and readable(shard) and "01_collect" in proc.stdout and \
         outputs_of("collect", artifacts(run)) == outputs_of("collect", src / "artifacts" / PROFILE)
-    record(ledger, "corrupt artifact", "truncated collect shard: make collect repairs it", ok, proc.stdout + proc.stderr)
+    record(ledger, "corrupt artifact", "truncated collect shard: make collect repairs it", ok,
+           proc.stdout + proc.stderr)
     assert ok, proc.stdout[-2000:] + proc.stderr[-2000:]
 
 
@@ -309,7 +311,8 @@ def test_a_params_typo_is_one_line_naming_the_profile(tmp_path, ledger, capsys):
         line = one_error_line(proc)
         ok = proc.returncode == 2 and bool(line) and (fn is None or "collect." in line) and \
             (name != "typo in a profile override" or
-             f"profile '{PROFILE}' overrides unknown key 'collect.train_episods' (did you mean 'train_episodes'?)" in line)
+             f"profile '{PROFILE}' overrides unknown key 'collect.train_episods' "
+             "(did you mean 'train_episodes'?)" in line)
         record(ledger, "params", name, ok, proc.stderr)
         assert ok, proc.stderr
 

@@ -52,13 +52,15 @@ def test_a_truncated_or_stale_npz_names_the_file_and_the_make_target(tmp_path):
     path = root / "collect" / "shards" / "shard_00000.npz"
     io.savez(path, robot=np.zeros((3, 3)))
     assert io.load_npz(path, "collect shard", keys=("robot",))["robot"].shape == (3, 3)
-    with pytest.raises(CorruptArtifactError, match=r"shard_00000.npz: collect shard in another format \(lacks 'nominal'\); "
-                                                   r"rebuild it with `make collect PROFILE=test`"):
+    with pytest.raises(CorruptArtifactError,
+                       match=r"shard_00000.npz: collect shard in another format \(lacks 'nominal'\); "
+                             r"rebuild it with `make collect PROFILE=test`"):
         io.load_npz(path, "collect shard", keys=("robot", "nominal"))
     path.write_bytes(path.read_bytes()[:40])
     with pytest.raises(CorruptArtifactError, match=r"shard_00000.npz: truncated or corrupt collect shard \(BadZipFile"):
         io.load_npz(path, "collect shard")
-    with pytest.raises(MissingArtifactError, match="shard_00001.npz: missing collect shard; rebuild it with `make collect"):
+    with pytest.raises(MissingArtifactError,
+                       match="shard_00001.npz: missing collect shard; rebuild it with `make collect"):
         io.load_npz(path.with_name("shard_00001.npz"), "collect shard")
     err = pytest.raises(CorruptArtifactError, io.load_npz, path, "collect shard").value
     assert (err.path, err.stage) == (path, "collect")

@@ -68,7 +68,8 @@ def chunk(fwd):
 def policy(chunks, tau, fallback="wait"):
     p = SocialWMPolicy(LineWorld(), FakeEncoder(), FixedProposer(np.stack(chunks)), len(chunks), tau,
                        fallback=fallback, jpeg_quality=None)
-    p.reset(EpisodeContext(spec={}, goal_setting="final_position", goal_xy=np.array([5.0, 0.0]), route=np.zeros((2, 2))))
+    p.reset(EpisodeContext(spec={}, goal_setting="final_position", goal_xy=np.array([5.0, 0.0]),
+                           route=np.zeros((2, 2))))
     return p
 
 

@@ -118,7 +118,8 @@ class ConditionalUNet1D(nn.Module):
         for i in range(self.levels):
             last = i == self.levels - 1
             self.down.append(nn.ModuleList([
-                ResidualBlock(widths[i], widths[i + 1], cd, k, g), ResidualBlock(widths[i + 1], widths[i + 1], cd, k, g),
+                ResidualBlock(widths[i], widths[i + 1], cd, k, g),
+                ResidualBlock(widths[i + 1], widths[i + 1], cd, k, g),
                 nn.Identity() if last else nn.Conv1d(widths[i + 1], widths[i + 1], 3, stride=2, padding=1)]))
         c_mid = cfg.channels[-1]
         self.mid = nn.ModuleList([ResidualBlock(c_mid, c_mid, cd, k, g), ResidualBlock(c_mid, c_mid, cd, k, g)])
@@ -128,7 +129,8 @@ class ConditionalUNet1D(nn.Module):
             self.up.append(nn.ModuleList([
                 nn.ConvTranspose1d(c_deep, c_deep, 4, stride=2, padding=1),
                 ResidualBlock(c_deep + c_skip, c_skip, cd, k, g), ResidualBlock(c_skip, c_skip, cd, k, g)]))
-        self.head = nn.Sequential(ConvBlock(cfg.channels[0], cfg.channels[0], k, g), nn.Conv1d(cfg.channels[0], ACTION_DIM, 1))
+        self.head = nn.Sequential(ConvBlock(cfg.channels[0], cfg.channels[0], k, g),
+                                  nn.Conv1d(cfg.channels[0], ACTION_DIM, 1))
 
     def forward(self, x: torch.Tensor, t: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
         h_len = x.shape[1]
@@ -164,7 +166,8 @@ class ConditionEncoder(nn.Module):
 
     def forward(self, z_t: torch.Tensor, a_hist: torch.Tensor) -> torch.Tensor:
         if z_t.shape[1:] != (self.tokens, self.dim):
-            raise ValueError(f"DiffusionPolicy expects z_t of shape (B, {self.tokens}, {self.dim}), got {tuple(z_t.shape)}")
+            raise ValueError(f"DiffusionPolicy expects z_t of shape (B, {self.tokens}, {self.dim}), "
+                             f"got {tuple(z_t.shape)}")
         h = self.token_norm(z_t.float()).flatten(1)
         return self.net(torch.cat([h, self.history_features(a_hist.to(h.dtype)).flatten(1)], dim=-1))
 

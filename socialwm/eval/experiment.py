@@ -80,7 +80,8 @@ def planner_tau(setup: EvalSetup) -> dict:
 
     planner = setup.planner
     wm_path = checkpoints(setup.artifacts)["wm_path"]
-    key = {"wm": file_digest(wm_path), "planner": {k: v for k, v in to_dict(planner).items() if k in CALIBRATION_FIELDS}}
+    key = {"wm": file_digest(wm_path),
+           "planner": {k: v for k, v in to_dict(planner).items() if k in CALIBRATION_FIELDS}}
     path = setup.artifacts / "eval" / "planner_calibration.json"
     if path.exists():
         cached = io.read_json(path, "planner calibration")
@@ -137,7 +138,8 @@ def run_goal(setup: EvalSetup, goal: str, family: str, methods: list[MethodSpec]
         dirs[method.name] = out
         m = results[method.name]
         setup.log.info("%s/%s/%s: SR %.3f SPL %.3f PSC %.3f H-Coll %.3f timeout %.3f latency %.1f ms", family, goal,
-                       method.name, m["SR"], m["SPL"], m["PSC"], m["H-Coll"], m["timeout"], m["latency_ms"]["median"] or 0)
+                       method.name, m["SR"], m["SPL"], m["PSC"], m["H-Coll"], m["timeout"],
+                       m["latency_ms"]["median"] or 0)
     settings = {"family / split": f"{family} / test", "episodes": len(episodes),
                 "max steps": sim.episode.max_steps, "subgoal spacing [m]": ev.subgoal_spacing_m,
                 "planner": f"K={planner.candidates}, fallback {planner.fallback}"

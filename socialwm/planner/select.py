@@ -36,7 +36,8 @@ def image_cost(z_future: torch.Tensor, z_goal: torch.Tensor) -> torch.Tensor:
 SAFETY_METRICS = ("xy", "xy_whitened")
 
 
-def transition_residual(wm, a: torch.Tensor, z_t: torch.Tensor, z_next: torch.Tensor, metric: str = "xy") -> torch.Tensor:
+def transition_residual(wm, a: torch.Tensor, z_t: torch.Tensor, z_next: torch.Tensor,
+                        metric: str = "xy") -> torch.Tensor:
     """Nominal-realizable residual of transitions (...,): 'xy' = ||a - I(z_t, z_next - z_t)||_xy in
     normalised action units (paper eq. 7, `WorldModel.residual`); 'xy_whitened' divides each axis's
     difference by the ID head's predicted standard deviation first, so that an axis the inverse
@@ -50,7 +51,8 @@ def transition_residual(wm, a: torch.Tensor, z_t: torch.Tensor, z_next: torch.Te
     return diff.norm(dim=-1)
 
 
-def safety_cost(wm, z_now: torch.Tensor, chunks: torch.Tensor, z_future: torch.Tensor, metric: str = "xy") -> torch.Tensor:
+def safety_cost(wm, z_now: torch.Tensor, chunks: torch.Tensor, z_future: torch.Tensor,
+                metric: str = "xy") -> torch.Tensor:
     """c_safe (K,) (eq. 7): mean over the H imagined transitions of the residual (`transition_residual`).
 
     z_now (M, D) the current latent (or (K, M, D), one per chunk), chunks (K, H, 3) nominal actions

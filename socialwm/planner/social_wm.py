@@ -117,7 +117,8 @@ class SocialWMPolicy:
     def _jpeg(self, rgb: np.ndarray) -> np.ndarray:
         if self.jpeg_quality is None:
             return rgb
-        ok, buf = cv2.imencode(".jpg", np.ascontiguousarray(rgb[..., ::-1]), [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
+        ok, buf = cv2.imencode(".jpg", np.ascontiguousarray(rgb[..., ::-1]),
+                               [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
         return cv2.imdecode(buf, cv2.IMREAD_COLOR)[..., ::-1] if ok else rgb
 
     @torch.inference_mode()

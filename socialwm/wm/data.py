@@ -48,8 +48,8 @@ def open_split(collect_dir, cache_dir, split: str, with_humans: bool = False) ->
         if entry.get("split") != split:
             continue
         if entry["file"] not in by_source:
-            raise io.artifact_error(cache_dir / "manifest.json",
-                                    f"no cached tokens for collect shard '{entry['file']}'", "encode_cache", missing=True)
+            problem = f"no cached tokens for collect shard '{entry['file']}'"
+            raise io.artifact_error(cache_dir / "manifest.json", problem, "encode_cache", missing=True)
         path = collect_dir / entry["file"]
         keys = LABELS + ("ep_frame_start", "episode_id", "n_humans") + (("humans",) if with_humans else ())
         arrays = io.load_npz(path, "collect shard", "collect", keys=keys)
