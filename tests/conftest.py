@@ -26,3 +26,11 @@ def chain(tmp_path_factory):
     first = make(*args)
     assert first.returncode == 0, first.stdout[-3000:] + first.stderr[-3000:]
     return tmp, args, first
+
+
+SUMMARY_LINES: list[str] = []   # lines a suite adds to the closing summary (the fault suite's counts)
+
+
+def pytest_terminal_summary(terminalreporter):
+    for line in SUMMARY_LINES:
+        terminalreporter.write_line(line)

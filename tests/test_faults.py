@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from conftest import STAGE_ENV, make
+from conftest import STAGE_ENV, SUMMARY_LINES, make
 
 from socialwm import pipeline
 from socialwm.sim.config import SimConfig
@@ -64,7 +64,7 @@ NOISE_SUFFIX = ("_s",)
 
 # ---- the ledger of faults tried and handled ------------------------------------------------
 @pytest.fixture(scope="session")
-def ledger(tmp_path_factory, request):
+def ledger(tmp_path_factory):
     book = []
     yield book
     path = tmp_path_factory.getbasetemp() / "faults.json"
@@ -77,8 +77,7 @@ def ledger(tmp_path_factory, request):
     path.write_text(json.dumps(summary, indent=2) + "\n")
     line = (f"faults: {summary['handled']}/{summary['tried']} handled ("
             + ", ".join(f"{k} {v['handled']}/{v['tried']}" for k, v in summary["by_kind"].items()) + f"); {path}")
-    reporter = request.config.pluginmanager.get_plugin("terminalreporter")
-    (reporter.write_line if reporter else print)(line)
+    SUMMARY_LINES.append(line)              # printed in pytest's closing summary (conftest.py)
 
 
 def record(ledger, kind, name, handled, detail=""):
