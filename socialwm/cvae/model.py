@@ -31,6 +31,7 @@ from torch import nn
 
 from socialwm.checkpoints import load_checkpoint, save_checkpoint
 from socialwm.cvae.config import CVAEConfig
+from socialwm.planner.proposer import HistorySampler
 from socialwm.wm.model import DEFAULT_ACTION_HIGH, DEFAULT_ACTION_LOW, ActionNormalizer
 
 CHECKPOINT_FORMAT = 1
@@ -176,32 +177,13 @@ def load_cvae(path, map_location="cpu") -> CVAE:
     return model.eval()
 
 
-class CVAEProposer:
-    """K chunks from the CVAE prior, conditioned on the current latent and the last T-1 actions
-    (the planner's Proposer interface, socialwm.planner.social_wm). An episode's state is its
-    generator (None: torch's global RNG)."""
+class CVAEProposer(HistorySampler):
+    """K chunks from the CVAE prior at `temperature` (candidate 0 the prior's mode when `include_mean`)."""
 
     def __init__(self, cvae: CVAE, history_len: int, temperature: float = 1.0, include_mean: bool = False):
-        self.cvae, self.n_actions = cvae, max(history_len - 1, 0)
-        self.temperature, self.include_mean = temperature, include_mean
-        self.state = None
+        super().__init__(history_len)
+        self.cvae, self.temperature, self.include_mean = cvae, temperature, include_mean
 
-    def start(self, rng: torch.Generator | None) -> torch.Generator | None:
-        """An episode's state: the generator its prior samples come from."""
-        return rng
-
-    def reset(self) -> None:
-        """A new episode of `propose` (draws from torch's global RNG)."""
-        self.state = self.start(None)
-
-    def propose_batch(self, states: list, z_now: torch.Tensor, a_hist: torch.Tensor, k: int,
-                      score_fn=None) -> torch.Tensor:
-        """z_now (B, M, D), a_hist (B, t, 3) physical (NaN rows = before the episode start) -> (B, k, H, 3)
-        physical units, episode b's draws from states[b] (score_fn unused)."""
-        a = a_hist[:, max(0, a_hist.shape[1] - self.n_actions):] if self.n_actions else a_hist[:, :0]
+    def sample(self, z_now: torch.Tensor, a: torch.Tensor, k: int, generators: list) -> torch.Tensor:
         return self.cvae.sample(z_now, a, k, include_mean=self.include_mean, temperature=self.temperature,
-                                generator=list(states))
-
-    def propose(self, z_hist: torch.Tensor, a_hist: torch.Tensor, k: int, score_fn=None) -> torch.Tensor:
-        """z_hist (Tc, M, D), a_hist (Tc-1, 3) physical units -> (k, H, 3) physical units: one episode."""
-        return self.propose_batch([self.state], z_hist[-1:], a_hist[None], k)[0]
+                                generator=generators)

@@ -35,6 +35,7 @@ from torch import nn
 from socialwm.checkpoints import load_checkpoint, save_checkpoint
 from socialwm.cvae.model import CVAE, mlp, randn_rows
 from socialwm.diffusion.config import DiffusionConfig
+from socialwm.planner.proposer import HistorySampler
 from socialwm.wm.model import DEFAULT_ACTION_HIGH, DEFAULT_ACTION_LOW, ActionNormalizer
 
 CHECKPOINT_FORMAT = 1
@@ -280,30 +281,12 @@ def load_diffusion(path, map_location="cpu") -> DiffusionPolicy:
     return model.eval()
 
 
-class DiffusionProposer:
-    """K chunks from the Diffusion Policy, conditioned on the current latent and the last T-1 actions
-    (the planner's Proposer interface, socialwm.planner.social_wm). steps: DDIM steps (None = the model's).
-    An episode's state is its generator (None: torch's global RNG)."""
+class DiffusionProposer(HistorySampler):
+    """K chunks from the Diffusion Policy; steps: DDIM steps (None = the model's)."""
 
     def __init__(self, model: DiffusionPolicy, history_len: int, steps: int | None = None):
-        self.model, self.n_actions, self.steps = model.eval(), max(history_len - 1, 0), steps
-        self.state = None
+        super().__init__(history_len)
+        self.model, self.steps = model.eval(), steps
 
-    def start(self, rng: torch.Generator | None) -> torch.Generator | None:
-        """An episode's state: the generator its initial noises come from."""
-        return rng
-
-    def reset(self) -> None:
-        """A new episode of `propose` (draws from torch's global RNG)."""
-        self.state = self.start(None)
-
-    def propose_batch(self, states: list, z_now: torch.Tensor, a_hist: torch.Tensor, k: int,
-                      score_fn=None) -> torch.Tensor:
-        """z_now (B, M, D), a_hist (B, t, 3) physical (NaN rows = before the episode start) -> (B, k, H, 3)
-        physical units, episode b's noises from states[b] (score_fn unused)."""
-        a = a_hist[:, max(0, a_hist.shape[1] - self.n_actions):] if self.n_actions else a_hist[:, :0]
-        return self.model.sample(z_now, a, k, generator=list(states), steps=self.steps)
-
-    def propose(self, z_hist: torch.Tensor, a_hist: torch.Tensor, k: int, score_fn=None) -> torch.Tensor:
-        """z_hist (Tc, M, D), a_hist (Tc-1, 3) physical units -> (k, H, 3) physical units: one episode."""
-        return self.propose_batch([self.state], z_hist[-1:], a_hist[None], k)[0]
+    def sample(self, z_now: torch.Tensor, a: torch.Tensor, k: int, generators: list) -> torch.Tensor:
+        return self.model.sample(z_now, a, k, generator=generators, steps=self.steps)
