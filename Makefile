@@ -58,6 +58,7 @@ help:
 	@echo "make all [PROFILE=test|default|paper]   run every stage that is out of date"
 	@echo "make test                                unit tests and the test-profile chain (2 cores, minutes)"
 	@echo "make bench                               benchmarks -> reports/\$$PROFILE/bench.md"
+	@echo "make lint                                ruff (the rules in ruff.toml)"
 	@echo "make bench-planner                       planning-step latency only -> reports/\$$PROFILE/bench_planner.md"
 	@echo "make collect | encode_cache | train_wm | train_cvae | eval_position | eval_image"
 	@echo "                                         one stage and its inputs"
