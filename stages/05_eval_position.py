@@ -13,7 +13,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from socialwm import io, pipeline  # noqa: E402
+from socialwm import pipeline  # noqa: E402
 from socialwm.eval import experiment  # noqa: E402
 from socialwm.eval.goals import stage_goals  # noqa: E402
 
@@ -30,10 +30,7 @@ def main():  # guarded: the evaluation's worker processes (spawn) import this fi
         results = {goal: experiment.run_goal(setup, goal, "home", methods, tau) for goal in goals}
         if setup.eval.transfer_episodes and not run.extra_args.goal:
             results["transfer/final_position"] = experiment.run_goal(setup, "final_position", "transfer", methods, tau)
-        path = run.out_dir / "summary.json"
-        previous = io.read_json(path, "stage summary") if path.exists() else {}
-        io.write_json(path, {"tau": tau["tau"],
-                             "results": {**previous.get("results", {}), **experiment.summary(results)}})
+        experiment.write_summary(run.out_dir / "summary.json", tau["tau"], results)
         social = results.get("final_position", {}).get("social_wm")
         astar = results.get("final_position", {}).get("astar")
         if social and astar:

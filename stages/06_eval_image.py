@@ -13,7 +13,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from socialwm import io, pipeline  # noqa: E402
+from socialwm import pipeline  # noqa: E402
 from socialwm.eval import experiment  # noqa: E402
 from socialwm.eval.goals import stage_goals  # noqa: E402
 
@@ -27,9 +27,7 @@ def main():  # guarded: the evaluation's worker processes (spawn) import this fi
         methods = experiment.method_specs(setup, ["social_wm"], tau["tau"])
         goals = [run.extra_args.goal] if run.extra_args.goal else list(GOALS)
         results = {goal: experiment.run_goal(setup, goal, "home", methods, tau) for goal in goals}
-        path = run.out_dir / "summary.json"
-        previous = io.read_json(path, "stage summary").get("results", {}) if path.exists() else {}
-        io.write_json(path, {"tau": tau["tau"], "results": {**previous, **experiment.summary(results)}})
+        experiment.write_summary(run.out_dir / "summary.json", tau["tau"], results)
         run.summary(**{f"{goal}_sr": r["social_wm"]["SR"] for goal, r in results.items()})
 
 

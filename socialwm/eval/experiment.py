@@ -176,7 +176,10 @@ def differences(setup: EvalSetup, n_episodes: int, tau: dict) -> list[str]:
     ]
 
 
-def summary(results: dict) -> dict:
-    """{goal: {method: the headline rates}} for the stage's summary file."""
-    return {goal: {m: {k: r[k] for k in ("episodes", "SR", "SPL", "PSC", "H-Coll", "timeout")} | {
+def write_summary(path: Path, tau: float, results: dict) -> None:
+    """The stage's summary file: tau and {goal: {method: the headline rates}}, merged over the goals an
+    earlier run of the stage wrote (`make eval GOAL=...` replays one goal)."""
+    previous = io.read_json(path, "stage summary").get("results", {}) if path.exists() else {}
+    rates = {goal: {m: {k: r[k] for k in ("episodes", "SR", "SPL", "PSC", "H-Coll", "timeout")} | {
         "latency_ms": r["latency_ms"]["median"]} for m, r in per.items()} for goal, per in results.items()}
+    io.write_json(path, {"tau": tau, "results": {**previous, **rates}})
