@@ -177,17 +177,13 @@ def stage(name: str, argv: list[str] | None = None, add_args=None) -> Iterator[S
         add_args(parser)
     args = parser.parse_args(argv)
     debug = args.debug or bool(os.environ.get("SOCIALWM_DEBUG"))
-    try:
-        params = StageParams(name, load_params(args.params, args.profile))
-    except ParamsError as err:
-        if debug:
-            raise
-        print(f"error: {err}", file=sys.stderr)
-        raise SystemExit(2) from None
     artifacts_root = Path(args.artifacts) / args.profile
-    try:
+    try:  # bad params, or another run holds the profile
+        params = StageParams(name, load_params(args.params, args.profile))
         held = lock.acquire(artifacts_root, name)  # released when this process exits, killed or not
     except PipelineError as err:
+        if debug:
+            raise
         print(f"error: {err}", file=sys.stderr)
         raise SystemExit(2) from None
     out_dir = artifacts_root / name
