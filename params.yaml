@@ -10,6 +10,8 @@ sim:                       # the 2D crowd simulator (docs/simulator.md)
   split: train             # stages pick the split they need; this is the env's default
   n_scenes: 200            # scene pool size per split for the env; collect sets its own below
   grid_res_m: 0.1          # occupancy / geodesic grid resolution
+  appearance: uniform      # home look: uniform (one wall colour per corridor side, one floor) | distinct
+                           # (per-room walls / floors, furniture kinds, door frames, windows, pictures)
   camera:
     width: 128
     height: 128

@@ -101,10 +101,14 @@ class GateConfig:
 
 @dataclass(frozen=True)
 class SimConfig:
+    """The simulator. appearance: how home scenes look ('uniform': one wall colour per corridor
+    side, one floor; 'distinct': per-room walls and floors, furniture kinds, door frames, windows,
+    pictures; docs/simulator.md); transfer scenes keep their own look."""
     family: str = _f("home", choices=("home", "transfer"))
     split: str = _f("train", choices=("train", "val", "test"))
     n_scenes: int = _f(200, 1, 100000)
     grid_res_m: float = _f(0.1, choices=(0.05, 0.1))
+    appearance: str = _f("uniform", choices=("uniform", "distinct"))
     camera: CameraConfig = field(default_factory=CameraConfig)
     robot: RobotConfig = field(default_factory=RobotConfig)
     humans: HumanConfig = field(default_factory=HumanConfig)

@@ -20,7 +20,7 @@ from socialwm.sim import geodesic as G
 from socialwm.sim.config import SimConfig, max_humans
 from socialwm.sim.humans import Crowd, spawn_humans
 from socialwm.sim.robot import RobotPhysics, body_frame_f
-from socialwm.sim.scene import make_scene
+from socialwm.sim.scene import make_scene, scene_appearance
 
 MODES = ("collect", "eval")
 XY_LIMIT_M = 1000.0
@@ -170,7 +170,7 @@ class SocialNavCore:
             _check_index("scene_index", scene_index)
         else:
             scene_index = int(rng.integers(cfg.n_scenes))
-        self.scene = scene = make_scene(cfg.family, cfg.split, int(scene_index))
+        self.scene = scene = make_scene(cfg.family, cfg.split, int(scene_index), cfg.appearance)
         grid = G.get_grid(scene, rc.radius_m, res)
         if episode is None:
             ep_seed = int(rng.integers(2**31 - 1))
@@ -361,7 +361,8 @@ class SocialNavEnv(gym.Env):
                 self._renderer = EgoRenderer(cam)
             sc = core.scene
             rgb, depth = self._renderer.render(sc.walls, sc.wall_texture, sc.wall_rgb, pose,
-                                               core.humans, core.crowd.rgb, sc.family)
+                                               core.humans, core.crowd.rgb, sc.family,
+                                               appearance=scene_appearance(sc))
             self._depth = np.asarray(depth, np.float32)
         else:
             rgb = np.zeros((cam.height, cam.width, 3), np.uint8)

@@ -102,10 +102,14 @@ def _box_box_gap(a, b):
 
 def _corridor_building(rng, widths_top, widths_bot, depth_top, depth_bot, corridor_w, door_w,
                        side_door_prob, wall_palette, wall_tex0, furn, furn_palette, furn_tex,
-                       cross_corridor=None):
-    """Rooms above and below one horizontal corridor. Returns boxes, rooms, doors."""
+                       cross_corridor=None, layout=None):
+    """Rooms above and below one horizontal corridor. Returns boxes, rooms, doors.
+    layout (a dict or None) receives "rooms": room rectangles, the corridor's first, and "gaps":
+    door openings (centre x, centre y, width, axis of the wall line 0 = horizontal, 1 = vertical)."""
     L = float(sum(widths_top))
     yb, yc = depth_bot, depth_bot + corridor_w
+    if layout is not None:
+        layout.setdefault("gaps", [])
     H = yc + depth_top
     boxes, rooms, doors = [], [], []
     outer_rgb = wall_palette[0]
@@ -126,6 +130,8 @@ def _corridor_building(rng, widths_top, widths_bot, depth_top, depth_bot, corrid
             c = rng.uniform(rx0 + 0.5 + w / 2, rx1 - 0.5 - w / 2)
             corr_doors.append((c, w))
             doors.append((c, wall_y))
+            if layout is not None:
+                layout["gaps"].append((c, wall_y, w, 0))
             rooms.append(((rx0, ry0, rx1, ry1), [(c, wall_y)]))
         if cross_corridor is not None:
             cx0, cx1 = cross_corridor[1]
@@ -142,19 +148,24 @@ def _corridor_building(rng, widths_top, widths_bot, depth_top, depth_bot, corrid
                 c = rng.uniform(ry0 + 0.5 + w / 2, ry1 - 0.5 - w / 2)
                 side_doors.append((c, w))
                 doors.append((x, c))
+                if layout is not None:
+                    layout["gaps"].append((x, c, w, 1))
                 for r in rooms:
                     rb = r[0]
                     if rb[1] == ry0 and (abs(rb[0] - x) < 1e-6 or abs(rb[2] - x) < 1e-6):
                         r[1].append((x, c))
             boxes += _vwall(x, ry0, ry1, side_doors, tex, wall_palette[1 + (side == "top")])
+    if layout is not None:
+        layout["rooms"] = [(0.0, yb, L, yc)] + [tuple(map(float, r[0])) for r in rooms]
     for (room, room_doors) in rooms:
         _place_furniture(rng, room, room_doors, rng.integers(furn[0], furn[1] + 1), furn_tex,
                          furn_palette, boxes)
     return boxes, rooms, doors, (0.0, 0.0, L, H)
 
 
-def home_floorplan(rng: np.random.Generator):
-    """Apartment: (boxes, bounds)."""
+def home_floorplan(rng: np.random.Generator, layout=None):
+    """Apartment: (boxes, bounds). layout: see `_corridor_building` (filled in place when given;
+    the boxes do not depend on it)."""
     n_top = int(rng.integers(2, 5))
     widths_top = list(rng.uniform(3.0, min(5.5, 19.0 / n_top), n_top))
     L = sum(widths_top)
@@ -163,7 +174,7 @@ def home_floorplan(rng: np.random.Generator):
     boxes, rooms, doors, bounds = _corridor_building(
         rng, widths_top, widths_bot, rng.uniform(3.0, 5.0), rng.uniform(3.0, 5.0),
         rng.uniform(1.4, 2.0), (0.9, 1.1), 0.4, HOME_WALL_RGB, 0, (0, 3),
-        HOME_FURNITURE_RGB, 3)
+        HOME_FURNITURE_RGB, 3, layout=layout)
     return boxes, bounds
 
 

@@ -29,13 +29,16 @@ import numpy as np
 from socialwm.sim.textures import (
     FLAT_MIPS,
     FLAT_N,
+    N_DECAL,
     N_LEVELS,
     OFFWHITE_RGB,
+    ROOM_GRID_RES_M,
     TEXELS_PER_M,
     WALL_MIP_SIGMAS,
     WALL_U,
     WALL_V,
     flat_pyramids,
+    floor_material_pyramids,
     level_weights,
     wall_mip_tables,
 )
@@ -129,10 +132,15 @@ class EgoRenderer:
         self._bg_row_side = (FLAT_N >> mip).astype(np.int32)[:, None]      # side of level m
         self._bg_size = base
         self._bg_chunks = np.concatenate(chunks)
+        self._row_keys, self._is_floor_row = row_keys, is_floor
+        self._first_floor_row = int(np.argmax(is_floor)) if is_floor.any() else H
+        self._zc_row = (z_row / ROOM_GRID_RES_M).astype(np.float32)[:, None]   # (H, 1)
+        self._mat_block = None            # floor materials of distinct homes: built when first used
         # palette = [floor / ceiling tables | walls of the current scene | current humans],
         # RGBA rows so that one uint32 gather fetches a pixel (alpha stays 0)
         self._palette = np.zeros((0, 4), np.uint8)
         self._scene_key = self._humans_key = None
+        self._appearance = None
         self._wall_pal_size = 0
         try:  # cv2's RGBA -> RGB is the fastest way to a contiguous (H, W, 3) image
             import cv2
@@ -183,12 +191,44 @@ class EgoRenderer:
         self._palette = pal
         self._palette_u32 = pal.view(np.uint32).reshape(-1)
 
-    def _prepare_scene(self, walls, wall_texture, wall_rgb):
+    def _ensure_floor_materials(self):
+        """Append the distinct homes' floor materials to the floor / ceiling palette, one block per
+        material with the floor rows' keys of the 'home' block in the same order (so material m of
+        a row is at the row's material-0 offset + m x block)."""
+        if self._mat_block is not None:
+            return
+        chunks, off, base = [], {}, self._bg_size
+        for m, pyr in enumerate(floor_material_pyramids()):
+            for key in sorted(set(kk for kk in self._row_keys if kk[0])):
+                _, mip, sq = key
+                tex = pyr[mip] * (sq * _SHADE_STEP)
+                chunks.append(np.round(np.clip(tex, 0, 255)).astype(np.uint8).reshape(-1, 3))
+                if m == 0:
+                    off[key] = base
+                base += chunks[-1].shape[0]
+            if m == 0:
+                block = base - self._bg_size
+        home = self._bg_row_offset["home"][:, 0]
+        self._bg_row_offset["distinct"] = np.array(
+            [off[kk] if kk[0] else home[r] for r, kk in enumerate(self._row_keys)], np.int32)[:, None]
+        self._bg_chunks = np.concatenate([self._bg_chunks] + chunks)
+        self._bg_size = base
+        self._mat_block = block
+        self._palette = np.zeros((0, 4), np.uint8)
+        self._wall_pal_size = 0
+        self._scene_key = self._humans_key = self._floor_key = None
+
+    def _prepare_scene(self, walls, wall_texture, wall_rgb, appearance=None):
         """Per-scene constants (cached while walls, textures and colours stay the same):
         segment vectors and the wall palette (segment, distance bin, level) -> RGB."""
         wall_texture = np.asarray(wall_texture, np.int64).reshape(-1)
         wall_rgb = np.asarray(wall_rgb, np.float32).reshape(-1, 3)
-        key = (walls.tobytes(), wall_texture.tobytes(), wall_rgb.tobytes())
+        if appearance is not None:
+            self._ensure_floor_materials()
+            wall_texture = appearance.wall_texture
+            wall_rgb = np.asarray(appearance.wall_rgb, np.float32)
+        key = (walls.tobytes(), wall_texture.tobytes(), wall_rgb.tobytes(),
+               None if appearance is None else appearance.key)
         if key == self._scene_key:
             return
         S = len(walls)
@@ -210,8 +250,21 @@ class EgoRenderer:
         gain_lv, white_lv = level_weights()
         pal = (gain[:, :, None, None] * (wall_rgb[:, None, None, :] * gain_lv[:, None]
                                          + OFFWHITE_RGB * white_lv[:, None]))
+        self._appearance = appearance
+        self._n_pal_levels = N_LEVELS
+        if appearance is not None:          # decal levels: the segment's own colours
+            pal = np.concatenate([pal, gain[:, :, None, None] * appearance.decal_rgb[:, None]], axis=2)
+            self._n_pal_levels = N_LEVELS + N_DECAL
+            self._atlas = appearance.atlas.reshape(-1)
+            self._atlas_mip_stride = appearance.atlas.shape[1] * WALL_V
+            self._seg_u0v = (appearance.u0 * WALL_V).astype(np.int64)
+            self._seg_umax = (appearance.ulen - 1).astype(np.int64)
+            g = appearance.floor_grid
+            self._floor_grid = (g.reshape(-1) * self._mat_block).astype(np.int32)
+            self._grid_nx, self._grid_ny = g.shape[1], g.shape[0]
+            self._grid_origin = appearance.grid_origin
         self._seg_pal_base = (self._bg_size
-                              + np.arange(S) * (_WALL_DIST_BINS * N_LEVELS)).astype(np.int64)
+                              + np.arange(S) * (_WALL_DIST_BINS * self._n_pal_levels)).astype(np.int64)
         self._set_palette(np.round(np.clip(pal, 0, 255)).astype(np.uint8).reshape(-1, 3), None)
         self._scene_key = key
         self._humans_key = None                     # human part moved: rebuild its offsets
@@ -233,18 +286,20 @@ class EgoRenderer:
         self._humans_key = key
 
     def render(self, walls, wall_texture, wall_rgb, robot_pose, humans_xy, human_rgb,
-               style="home", human_radius_m=0.3):
+               style="home", human_radius_m=0.3, appearance=None):
         """walls (S,2,2) m; wall_texture (S,) int in 0..7; wall_rgb (S,3) uint8;
         robot_pose (3,) x, y, yaw (rad, CCW from +x); humans_xy (N,2) m; human_rgb (N,3) uint8;
-        style 'home' | 'transfer' (floor and ceiling look).
+        style 'home' | 'transfer' (floor and ceiling look); appearance: a distinct home's
+        `textures.HomeAppearance` (`scene.scene_appearance`; it replaces wall_texture, wall_rgb
+        and the home floor) or None.
         Returns rgb (H,W,3) uint8 and depth (H,W) float32 m along the optical axis
         (max_depth_m where no wall is hit; floor / ceiling depth clipped to max_depth_m)."""
         x, y, yaw = float(robot_pose[0]), float(robot_pose[1]), float(robot_pose[2])
-        row_offset = self._bg_row_offset[style]
         walls = np.asarray(walls, np.float64).reshape(-1, 2, 2)
         humans_xy = np.asarray(humans_xy, np.float64).reshape(-1, 2)
         S, N = len(walls), len(humans_xy)
-        self._prepare_scene(walls, wall_texture, wall_rgb)
+        self._prepare_scene(walls, wall_texture, wall_rgb, appearance)
+        row_offset = self._bg_row_offset["distinct" if appearance is not None else style]
         if N:
             self._prepare_humans(human_rgb)
         dirs, M, G = self._ray_products(x, y, yaw, humans_xy, S)
@@ -330,6 +385,24 @@ class EgoRenderer:
             np.multiply(flat_i[:, W:], side, out=bg)
             bg += flat_i[:, :W]
             bg += row_offset[r0:r1]
+            if self._appearance is not None and r1 > self._first_floor_row:
+                self._add_floor_material(x, y, dirs_k, max(r0, self._first_floor_row), r1)
+
+    def _add_floor_material(self, x, y, dirs_k, r0, r1):
+        """Floor rows r0..r1 of a distinct home: add each pixel's room floor material block,
+        looked up in the scene's ROOM_GRID_RES_M grid at the pixel's world point."""
+        W = self.width
+        gx, gy = self._grid_origin
+        cf, ci = self._flat_f[r0:r1], self._flat_i[r0:r1]
+        np.multiply(self._zc_row[r0:r1], dirs_k, out=cf)
+        cf3 = cf.reshape(r1 - r0, 2, W)
+        cf3 += np.array([[(x - gx) / ROOM_GRID_RES_M], [(y - gy) / ROOM_GRID_RES_M]], np.float32)
+        ci[...] = cf
+        np.clip(ci[:, :W], 0, self._grid_nx - 1, out=ci[:, :W])
+        np.clip(ci[:, W:], 0, self._grid_ny - 1, out=ci[:, W:])
+        cell = ci[:, W:] * self._grid_nx
+        cell += ci[:, :W]
+        self._idx[r0:r1] += self._floor_grid.take(cell)
 
     def _draw_walls(self, t_wall, seg, sp_hit, wall_rows, depth):
         """Palette indices and depth of the wall pixels: texture column u (metres along the segment),
@@ -337,13 +410,21 @@ class EgoRenderer:
         k, max_d, idx = TEXELS_PER_M, self.max_depth_m, self._idx
         t_wall_c = np.minimum(t_wall, max_d)                       # inf (no wall) -> max
         iu = (sp_hit * self._seg_len_k[seg]).astype(np.int64)
-        iu &= WALL_U - 1
-        col_base = self._seg_tex_base[seg] + iu * WALL_V
-        col_base += np.searchsorted(self._wall_mip_thresh, t_wall_c) * (WALL_V * WALL_U)
+        mip = np.searchsorted(self._wall_mip_thresh, t_wall_c)
+        if self._appearance is None:
+            iu &= WALL_U - 1
+            col_base = self._seg_tex_base[seg] + iu * WALL_V
+            col_base += mip * (WALL_V * WALL_U)
+            wall_tex = self._wall_tex
+        else:                                  # the segment's own atlas strip, not repeating
+            np.clip(iu, 0, self._seg_umax[seg], out=iu)
+            col_base = self._seg_u0v[seg] + iu * WALL_V
+            col_base += mip * self._atlas_mip_stride
+            wall_tex = self._atlas
         # palette row of (segment, distance bin)
         d_bin = (t_wall_c * (_WALL_DIST_BINS / max_d)).astype(np.int64)
         np.minimum(d_bin, _WALL_DIST_BINS - 1, out=d_bin)
-        col_pal = (self._seg_pal_base[seg] + d_bin * N_LEVELS).astype(np.int32)
+        col_pal = (self._seg_pal_base[seg] + d_bin * self._n_pal_levels).astype(np.int32)
         col_add = np.where(t_wall < np.inf, self.camera_height_m * k, -1e6).astype(np.float32)
         t32 = t_wall_c.astype(np.float32)
 
@@ -357,7 +438,7 @@ class EgoRenderer:
         np.less(wi.view(np.uint32), self._wall_texels, out=mask)   # 0 <= v < wall top
         wi &= WALL_V - 1                  # texture repeats above 2.56 m
         wi += col_base.astype(np.int32)
-        self._wall_tex.take(wi, out=wlev)
+        wall_tex.take(wi, out=wlev)
         np.add(wlev, col_pal, out=widx)
         np.copyto(idx[r0:r1], widx, where=mask)
         np.copyto(depth[r0:r1], t32, where=mask)

@@ -11,13 +11,16 @@ from socialwm.sim import floorplan
 
 FAMILIES = ("home", "transfer")
 SPLITS = ("train", "val", "test")
+APPEARANCES = ("uniform", "distinct")
 
 
 @dataclass
 class Scene:
     """walls (S,2,2) float64 m; wall_texture (S,) int; wall_rgb (S,3) uint8;
     polygons: list of (4,2) CCW boxes the walls are the edges of (ORCA obstacles);
-    bounds (xmin, ymin, xmax, ymax) m; seed the generator seed."""
+    bounds (xmin, ymin, xmax, ymax) m; seed the generator seed; appearance 'uniform' | 'distinct'
+    (sim.appearance; distinct homes carry their floorplan layout, rooms and door gaps, for
+    `scene_appearance`)."""
     scene_id: str
     family: str
     split: str
@@ -29,6 +32,8 @@ class Scene:
     bounds: tuple
     seed: int
     grids: dict = field(default_factory=dict, repr=False)   # (radius_m, res_m) -> NavGrid cache
+    appearance: str = "uniform"
+    layout: dict | None = field(default=None, repr=False)
 
 
 def scene_seed(family: str, split: str, index: int) -> int:
@@ -38,22 +43,49 @@ def scene_seed(family: str, split: str, index: int) -> int:
 
 
 @functools.lru_cache(maxsize=512)
-def make_scene(family: str, split: str, index: int) -> Scene:
-    """Deterministic scene; cached, so grids built on it are shared by all episodes."""
+def make_scene(family: str, split: str, index: int, appearance: str = "uniform") -> Scene:
+    """Deterministic scene; cached, so grids built on it are shared by all episodes. The geometry
+    does not depend on `appearance`; 'distinct' changes only how a home looks (transfer scenes keep
+    their look)."""
     if family not in FAMILIES:
         raise ValueError(f"unknown scene family {family!r}; use one of {FAMILIES}")
     if split not in SPLITS:
         raise ValueError(f"unknown split {split!r}; use one of {SPLITS}")
+    if appearance not in APPEARANCES:
+        raise ValueError(f"unknown appearance {appearance!r}; use one of {APPEARANCES}")
     seed = scene_seed(family, split, index)
     rng = np.random.default_rng(seed)
-    gen = floorplan.home_floorplan if family == "home" else floorplan.transfer_floorplan
-    boxes, bounds = gen(rng)
+    layout = None
+    if family == "home":
+        if appearance == "distinct":
+            layout = {"gaps": []}
+        boxes, bounds = floorplan.home_floorplan(rng, layout)
+    else:
+        appearance = "uniform"
+        boxes, bounds = floorplan.transfer_floorplan(rng)
     walls, tex, rgb, polys = floorplan.boxes_to_segments(boxes)
     t = floorplan.WALL_THICKNESS_M
     bounds = (bounds[0] - t, bounds[1] - t, bounds[2] + t, bounds[3] + t)
     walls.setflags(write=False)
     return Scene(f"{family}-{split}-{index:04d}", family, split, int(index), walls, tex, rgb,
-                 polys, bounds, seed)
+                 polys, bounds, seed, appearance=appearance, layout=layout)
+
+
+@functools.lru_cache(maxsize=8)
+def _appearance_of(family: str, split: str, index: int):
+    from socialwm.sim.textures import HomeAppearance
+
+    sc = make_scene(family, split, index, "distinct")
+    return HomeAppearance(sc.walls, sc.wall_texture, sc.wall_rgb, sc.layout, sc.bounds, sc.seed)
+
+
+def scene_appearance(scene: Scene):
+    """The renderer's per-scene look (`textures.HomeAppearance`, pass it as EgoRenderer.render's
+    `appearance`) of a distinct home; None for uniform scenes. Built from the scene seed (the
+    same in every process) and cached for the last few scenes (its wall atlas is a few MB)."""
+    if scene.appearance != "distinct":
+        return None
+    return _appearance_of(scene.family, scene.split, scene.index)
 
 
 def scene_from_id(scene_id: str) -> Scene:

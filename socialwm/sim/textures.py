@@ -217,3 +217,255 @@ def _flat_textures():
 
     return {"home": (wood, home_ceil), "transfer": (carpet, acoustic)}
 
+
+
+# ----------------------------------------------------------------------------------------------
+# Distinct home appearance (sim.appearance: distinct)
+# ----------------------------------------------------------------------------------------------
+
+N_DECAL = 16                 # per-segment decal colours, palette levels N_LEVELS .. N_LEVELS + 15
+DECAL_FRAME, DECAL_WIN_FRAME, DECAL_GLASS_HI, DECAL_GLASS_LO, DECAL_PIC_FRAME = range(5)
+DECAL_PIC0 = 5               # picture j uses decal colours DECAL_PIC0 + 3 j .. + 2 (j < 3)
+ROOM_GRID_RES_M = 0.05       # cell size of the floor material grid
+HOME_FURNITURE_TEX = 3       # texture id of home furniture boxes in the floorplan
+
+
+@functools.lru_cache(maxsize=1)
+def floor_material_pyramids():
+    """Mipmap pyramids of the floor materials of distinct homes (planks of several tones and
+    widths, tiles, carpets): a tuple of `_mip_pyramid` lists, one per material."""
+    return tuple(_mip_pyramid(t) for t in _floor_materials())
+
+
+def _floor_materials():
+    """(K, N, N, 3) float RGB floor tables, periodic over 2.56 m (axis 0 = world y texels)."""
+    rng = np.random.default_rng(4242)
+    N = FLAT_N
+    yy, xx = np.mgrid[0:N, 0:N]
+
+    def planks(rgb, width, seam):
+        row = yy // width
+        off = rng.integers(0, 64, row.max() + 1)[row]
+        px = (xx + off) % N
+        pid = row * 2 + px // 64
+        tone = rng.uniform(-0.1, 0.1, pid.max() + 1)[pid][..., None]
+        grain = np.sin(px * (2 * np.pi / 64) * 5 + 1.3 * (yy % width)
+                       + 1.5 * _smooth_noise(rng, (N, N), 2.0))[..., None]
+        t = np.array(rgb, np.float64) * (1 + tone + 0.07 * grain) + 3.0 * rng.standard_normal((N, N, 1))
+        edge = ((yy % width) == width - 1) | ((px % 64) == 63)
+        return np.where(edge[..., None], np.array(rgb, np.float64) * seam, t)
+
+    def tiles(rgb_a, rgb_b, size, grout):
+        tid = (yy // size) * (N // size) + xx // size
+        check = ((yy // size + xx // size) % 2)[..., None]
+        base = np.where(check == 0, np.array(rgb_a, np.float64), np.array(rgb_b, np.float64))
+        tone = rng.uniform(-0.04, 0.04, tid.max() + 1)[tid][..., None]
+        t = base * (1 + tone) + 2.0 * rng.standard_normal((N, N, 1))
+        g = ((yy % size) == 0) | ((xx % size) == 0)
+        return np.where(g[..., None], np.array(grout, np.float64), t)
+
+    def carpet(rgb):
+        fibre = 0.07 * _smooth_noise(rng, (N, N), 0.7)[..., None]
+        blotch = 0.05 * _smooth_noise(rng, (N, N), 8.0)[..., None]
+        return np.array(rgb, np.float64) * (1 + fibre + blotch) + 3.0 * rng.standard_normal((N, N, 1))
+
+    mats = [planks((196, 156, 104), 8, 0.55),        # light oak
+            planks((112, 72, 46), 8, 0.5),           # walnut
+            planks((158, 150, 138), 16, 0.6),        # grey-washed wide boards
+            planks((178, 118, 64), 16, 0.5),         # honey wide boards
+            tiles((226, 224, 216), (48, 48, 54), 16, (120, 120, 120)),   # black / white checker
+            tiles((212, 196, 168), (204, 188, 160), 16, (170, 160, 140)),  # beige stone
+            tiles((182, 98, 66), (170, 90, 60), 16, (210, 200, 185)),    # terracotta
+            carpet((74, 92, 142)),                   # blue carpet
+            carpet((132, 58, 64)),                   # burgundy carpet
+            carpet((160, 150, 120))]                 # sand carpet
+    return np.stack(mats)
+
+
+def _hsv(h, s, v):
+    """HSV in [0, 1] -> RGB float 0..255."""
+    i = int(h * 6) % 6
+    f = h * 6 - int(h * 6)
+    p, q, t = v * (1 - s), v * (1 - f * s), v * (1 - (1 - f) * s)
+    rgb = [(v, t, p), (q, v, p), (p, v, t), (p, q, v), (t, p, v), (v, p, q)][i]
+    return np.array(rgb) * 255.0
+
+
+class HomeAppearance:
+    """Per-scene look of a distinct home, deterministic from the scene seed.
+
+    wall_texture (S,), wall_rgb (S, 3): per-segment texture kind and base colour (the room a face
+    looks into, or the furniture piece); atlas (mips, cols, WALL_V) uint8 palette levels: every
+    segment's own, non-repeating strip (u0[s] .. u0[s] + ulen[s] texel columns) with a per-wall
+    phase and slow tone drift, door frames, windows and pictures painted as decal levels
+    (>= N_LEVELS) whose colours are decal_rgb (S, N_DECAL, 3); floor_grid (ny, nx) int32 floor
+    material per ROOM_GRID_RES_M cell from grid_origin (x, y) m; key identifies it."""
+
+    def __init__(self, walls, wall_texture, wall_rgb, layout, bounds, seed):
+        rng = np.random.default_rng([int(seed), 0xD157])
+        walls = np.asarray(walls, np.float64)
+        S = len(walls)
+        t = 0.1
+        rooms = list(layout["rooms"])
+        R = len(rooms)
+        # ----- per-room wall kind / colour and floor material -----
+        kinds = np.array([0, 1, 2, 3, 4, 5, 6, 7])
+        pk = np.array([3, 0.5, 1.5, 1.5, 2, 1, 1, 2.0])
+        room_tex = rng.choice(kinds, R, p=pk / pk.sum())
+        room_tex[0] = rng.choice([0, 7, 2])                   # corridor: plain, wainscot, panels
+        hues = (rng.random() + np.arange(R) * 0.618034) % 1.0  # spread hues over the rooms
+        room_rgb = np.stack([_hsv(hues[i], rng.uniform(0.12, 0.45), rng.uniform(0.72, 0.93))
+                             for i in range(R)])
+        n_mat = len(_floor_materials_names())
+        order = rng.permutation(n_mat)
+        room_mat = np.array([order[i % n_mat] for i in range(R)])
+        # room id grid (cells by centre), corridor first, rooms painted over it
+        x0, y0 = bounds[0] - t, bounds[1] - t
+        nx = int(np.ceil((bounds[2] - bounds[0] + 2 * t) / ROOM_GRID_RES_M)) + 1
+        ny = int(np.ceil((bounds[3] - bounds[1] + 2 * t) / ROOM_GRID_RES_M)) + 1
+        cx = x0 + (np.arange(nx) + 0.5) * ROOM_GRID_RES_M
+        cy = y0 + (np.arange(ny) + 0.5) * ROOM_GRID_RES_M
+        room_id = np.full((ny, nx), -1, np.int32)
+        for i, (rx0, ry0, rx1, ry1) in enumerate(rooms):
+            room_id[np.ix_((cy >= ry0) & (cy < ry1), (cx >= rx0) & (cx < rx1))] = i
+        self.grid_origin = (x0, y0)
+        self.room_id = room_id
+        self.floor_grid = room_mat[np.maximum(room_id, 0)].astype(np.int32)
+
+        def room_at(p):
+            ix = np.clip(((p[:, 0] - x0) / ROOM_GRID_RES_M).astype(int), 0, nx - 1)
+            iy = np.clip(((p[:, 1] - y0) / ROOM_GRID_RES_M).astype(int), 0, ny - 1)
+            return room_id[iy, ix]
+
+        # ----- per-segment: facing room, furniture pieces -----
+        p0, p1 = walls[:, 0], walls[:, 1]
+        e = p1 - p0
+        seg_len = np.hypot(e[:, 0], e[:, 1])
+        normal = np.stack([e[:, 1], -e[:, 0]], 1) / np.maximum(seg_len, 1e-9)[:, None]  # outward (CCW)
+        face_room = room_at((p0 + p1) / 2 + 0.08 * normal)
+        tex = np.asarray(wall_texture, np.int64).copy()
+        rgb = np.asarray(wall_rgb, np.float64).reshape(-1, 3).copy()
+        furn = tex == HOME_FURNITURE_TEX
+        wall_face = ~furn & (face_room >= 0)
+        tex[wall_face] = room_tex[face_room[wall_face]]
+        rgb[wall_face] = room_rgb[face_room[wall_face]]
+        furn_kinds = np.array([5, 2, 6, 0, 3])
+        furn_rgb = np.array([[150, 100, 60], [95, 62, 40], [200, 190, 170], [60, 80, 110],
+                             [170, 60, 50], [80, 110, 80], [210, 210, 205], [120, 120, 125],
+                             [185, 145, 95], [45, 45, 50]], np.float64)
+        for b in np.unique(np.flatnonzero(furn) // 4):        # 4 segments per box
+            s4 = slice(4 * b, 4 * b + 4)
+            tex[s4] = rng.choice(furn_kinds)
+            rgb[s4] = furn_rgb[rng.integers(len(furn_rgb))] * rng.uniform(0.9, 1.1)
+        self.wall_texture = tex
+        self.wall_rgb = np.round(np.clip(rgb, 0, 255)).astype(np.uint8)
+
+        # ----- atlas: each segment's own strip with a per-wall phase and tone drift -----
+        k = TEXELS_PER_M
+        ulen = np.where(wall_face | furn, np.maximum(np.ceil(seg_len * k).astype(np.int64), 1), 1)
+        u0 = np.concatenate([[0], np.cumsum(ulen)[:-1]])
+        cols = int(ulen.sum())
+        seg_of = np.repeat(np.arange(S), ulen)
+        ucol = np.arange(cols) - u0[seg_of]
+        phase = rng.integers(0, WALL_U, S)
+        drift_p = rng.uniform(2.0, 5.0, S) * k
+        drift_a = rng.uniform(0.0, 2 * np.pi, S)
+        mips = wall_mip_tables()                                        # (8, M, U, V)
+        atlas = mips[tex[seg_of] % len(mips), :, (ucol + phase[seg_of]) % WALL_U, :]  # (cols, M, V)
+        drift = np.round(1.2 * np.sin(2 * np.pi * ucol / drift_p[seg_of] + drift_a[seg_of]))
+        lv = atlas.astype(np.int16)
+        dark = lv <= 23
+        lv = np.where(dark, np.clip(lv + drift[:, None, None].astype(np.int16), 0, 23), lv)
+        atlas = np.ascontiguousarray(lv.astype(np.uint8).transpose(1, 0, 2))   # (M, cols, V)
+
+        decal = np.zeros((S, N_DECAL, 3), np.float64)
+        frame_rgb = np.array([[236, 232, 222], [92, 60, 40], [60, 62, 66], [170, 40, 40]], np.float64)
+        scene_frame = frame_rgb[rng.choice(4, p=[0.5, 0.25, 0.15, 0.1])]
+        decal[:, DECAL_FRAME] = scene_frame
+        decal[:, DECAL_WIN_FRAME] = (240, 240, 236)
+        decal[:, DECAL_GLASS_HI] = (214, 234, 252)
+        decal[:, DECAL_GLASS_LO] = (168, 196, 214)
+
+        def paint(s, ua, ub, va, vb, level):
+            ua, ub = max(int(ua), 0), min(int(ub), int(ulen[s]))
+            va, vb = max(int(va), 0), min(int(vb), WALL_V)
+            if ub > ua and vb > va:
+                atlas[:, u0[s] + ua: u0[s] + ub, va:vb] = N_LEVELS + level
+
+        # door frames: jambs whole, 0.1 m bands on the faces next to each opening
+        edges = []
+        for (gx, gy, gw, axis) in layout["gaps"]:
+            for sgn in (-1, 1):
+                for side in (-t / 2, t / 2):
+                    edges.append((gx + sgn * gw / 2, gy + side) if axis == 0 else (gx + side, gy + sgn * gw / 2))
+        edges = np.asarray(edges, np.float64).reshape(-1, 2)
+        if len(edges):
+            near0 = (np.hypot(*(p0[:, None] - edges[None]).transpose(2, 0, 1)) < 0.02).any(1)
+            near1 = (np.hypot(*(p1[:, None] - edges[None]).transpose(2, 0, 1)) < 0.02).any(1)
+            for s in np.flatnonzero((near0 | near1) & ~furn):
+                if seg_len[s] < t + 0.01:
+                    paint(s, 0, ulen[s], 0, WALL_V, DECAL_FRAME)
+                    continue
+                if near0[s]:
+                    paint(s, 0, 5, 0, WALL_V, DECAL_FRAME)
+                if near1[s]:
+                    paint(s, ulen[s] - 5, ulen[s], 0, WALL_V, DECAL_FRAME)
+        # windows on the exterior walls' inner faces; pictures on the other room faces
+        bx0, by0, bx1, by1 = bounds
+        on_shell = ((np.abs(p0[:, 1] - p1[:, 1]) < 1e-9)
+                    & ((np.abs(p0[:, 1] - by0) < t) | (np.abs(p0[:, 1] - by1) < t))) | \
+                   ((np.abs(p0[:, 0] - p1[:, 0]) < 1e-9)
+                    & ((np.abs(p0[:, 0] - bx0) < t) | (np.abs(p0[:, 0] - bx1) < t)))
+        for s in np.flatnonzero(wall_face & (seg_len > 1.2)):
+            L = seg_len[s] * k
+            if on_shell[s]:
+                n_win = 1 + int(seg_len[s] > 4.0)
+                for j in range(n_win):
+                    w = rng.uniform(0.8, 1.4) * k
+                    c = (j + 0.5) / n_win * L + rng.uniform(-0.2, 0.2) * k
+                    va, vb = rng.uniform(0.8, 1.0) * k, 2.1 * k
+                    paint(s, c - w / 2, c + w / 2, va, vb, DECAL_WIN_FRAME)
+                    paint(s, c - w / 2 + 2, c + w / 2 - 2, va + 2, vb - 2, DECAL_GLASS_LO)
+                    paint(s, c - w / 2 + 2, c + w / 2 - 2, (va + vb) / 2, vb - 2, DECAL_GLASS_HI)
+                    paint(s, c - 1, c + 1, va, vb, DECAL_WIN_FRAME)            # mullion
+                continue
+            n_pic = int(rng.integers(0, 3)) if seg_len[s] < 3.0 else int(rng.integers(1, 4))
+            decal[s, DECAL_PIC_FRAME] = frame_rgb[rng.integers(4)] * rng.uniform(0.7, 1.0)
+            for j in range(n_pic):
+                pw, ph = rng.uniform(0.45, 1.0) * k, rng.uniform(0.4, 0.7) * k
+                slot = L / n_pic
+                c = (j + 0.5) * slot + rng.uniform(-0.15, 0.15) * slot
+                c = np.clip(c, pw / 2 + 6, L - pw / 2 - 6)
+                vc = rng.uniform(1.3, 1.65) * k
+                lv0 = DECAL_PIC0 + 3 * j
+                for q in range(3):
+                    decal[s, lv0 + q] = _hsv(rng.random(), rng.uniform(0.3, 0.9), rng.uniform(0.35, 0.95))
+                ua, ub, va, vb = int(c - pw / 2), int(c + pw / 2), int(vc - ph / 2), int(vc + ph / 2)
+                paint(s, ua, ub, va, vb, DECAL_PIC_FRAME)
+                ia, ib, ja, jb = ua + 2, ub - 2, va + 2, vb - 2
+                if ib <= ia or jb <= ja:
+                    continue
+                uu, vv = np.meshgrid(np.arange(ia, ib), np.arange(ja, jb), indexing="ij")
+                fu, fv = (uu - ia) / (ib - ia), (vv - ja) / (jb - ja)
+                kind = rng.integers(5)
+                if kind == 0:
+                    q = (fu > rng.uniform(0.3, 0.7)).astype(int)
+                elif kind == 1:
+                    q = np.minimum((fv * 3).astype(int), 2)
+                elif kind == 2:
+                    q = ((fu - 0.5) ** 2 + (fv - 0.5) ** 2 < 0.09).astype(int) + 1
+                elif kind == 3:
+                    q = ((uu - ia) // 4 + (vv - ja) // 4) % 2
+                else:
+                    q = (fu + fv > 1.0).astype(int) * 2
+                atlas[:, u0[s] + ia: u0[s] + ib, ja:jb] = (N_LEVELS + lv0 + q).astype(np.uint8)
+        self.atlas = atlas
+        self.u0, self.ulen = u0, ulen
+        self.decal_rgb = decal.astype(np.float32)
+        self.key = ("distinct", int(seed), S)
+
+
+def _floor_materials_names():
+    """Names of the distinct homes' floor materials, in `floor_material_pyramids` order."""
+    return ("light_oak", "walnut", "grey_boards", "honey_boards", "checker_tiles", "beige_stone",
+            "terracotta", "blue_carpet", "burgundy_carpet", "sand_carpet")
