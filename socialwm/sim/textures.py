@@ -411,7 +411,7 @@ class HomeAppearance:
                 if near1[s]:
                     paint(s, ulen[s] - 5, ulen[s], 0, WALL_V, DECAL_FRAME)
         # windows on the exterior walls' inner faces; pictures on the other room faces
-        bx0, by0, bx1, by1 = bounds
+        bx0, by0, bx1, by1 = bounds[0] + t, bounds[1] + t, bounds[2] - t, bounds[3] - t   # shell lines
         on_shell = ((np.abs(p0[:, 1] - p1[:, 1]) < 1e-9)
                     & ((np.abs(p0[:, 1] - by0) < t) | (np.abs(p0[:, 1] - by1) < t))) | \
                    ((np.abs(p0[:, 0] - p1[:, 0]) < 1e-9)
