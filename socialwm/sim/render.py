@@ -139,6 +139,7 @@ class EgoRenderer:
         # palette = [floor / ceiling tables | walls of the current scene | current humans],
         # RGBA rows so that one uint32 gather fetches a pixel (alpha stays 0)
         self._palette = np.zeros((0, 4), np.uint8)
+        self._palette_buf = None
         self._scene_key = self._humans_key = None
         self._appearance = None
         self._wall_pal_size = 0
@@ -178,18 +179,25 @@ class EgoRenderer:
 
     # ------------------------------------------------------------------------------------------
     def _set_palette(self, wall_part, human_part):
-        """Rebuild the palette buffer from the static floor / ceiling tables and the scene's
-        (or humans') dynamic parts; None keeps the current part."""
-        old = self._palette
+        """Write the scene's (or humans') dynamic parts after the static floor / ceiling tables;
+        None keeps the current part. The buffer keeps spare room, so the static part is copied
+        only when the buffer grows."""
+        bg, old = self._bg_size, self._palette
         if wall_part is None:
-            wall_part = old[self._bg_size: self._bg_size + self._wall_pal_size, :3]
+            wall_part = old[bg: bg + self._wall_pal_size, :3].copy()
         if human_part is None:
-            human_part = old[self._bg_size + self._wall_pal_size:, :3]
+            human_part = old[bg + self._wall_pal_size:, :3].copy()
+        n = bg + len(wall_part) + len(human_part)
+        buf = self._palette_buf
+        if buf is None or len(buf) < n:
+            buf = np.zeros((bg + 2 * (n - bg) + 1024, 4), np.uint8)
+            buf[:bg, :3] = self._bg_chunks
+            self._palette_buf = buf
         self._wall_pal_size = len(wall_part)
-        pal = np.zeros((self._bg_size + len(wall_part) + len(human_part), 4), np.uint8)
-        pal[:, :3] = np.concatenate([self._bg_chunks, wall_part, human_part])
-        self._palette = pal
-        self._palette_u32 = pal.view(np.uint32).reshape(-1)
+        buf[bg: bg + len(wall_part), :3] = wall_part
+        buf[bg + len(wall_part): n, :3] = human_part
+        self._palette = buf[:n]
+        self._palette_u32 = buf.view(np.uint32).reshape(-1)[:n]
 
     def _ensure_floor_materials(self):
         """Append the distinct homes' floor materials to the floor / ceiling palette, one block per
@@ -215,8 +223,9 @@ class EgoRenderer:
         self._bg_size = base
         self._mat_block = block
         self._palette = np.zeros((0, 4), np.uint8)
+        self._palette_buf = None
         self._wall_pal_size = 0
-        self._scene_key = self._humans_key = self._floor_key = None
+        self._scene_key = self._humans_key = None
 
     def _prepare_scene(self, walls, wall_texture, wall_rgb, appearance=None):
         """Per-scene constants (cached while walls, textures and colours stay the same):
@@ -248,24 +257,31 @@ class EgoRenderer:
         t_bin = (np.arange(_WALL_DIST_BINS) + 0.5) * (self.max_depth_m / _WALL_DIST_BINS)
         gain = orient[:, None] * _distance_shade(t_bin)[None, :]           # (S, D)
         gain_lv, white_lv = level_weights()
-        pal = (gain[:, :, None, None] * (wall_rgb[:, None, None, :] * gain_lv[:, None]
-                                         + OFFWHITE_RGB * white_lv[:, None]))
         self._appearance = appearance
         self._n_pal_levels = N_LEVELS
-        if appearance is not None:          # decal levels: the segment's own colours
-            pal = np.concatenate([pal, gain[:, :, None, None] * appearance.decal_rgb[:, None]], axis=2)
+        if appearance is None:
+            pal = (gain[:, :, None, None] * (wall_rgb[:, None, None, :] * gain_lv[:, None]
+                                             + OFFWHITE_RGB * white_lv[:, None]))
+            pal = np.round(np.clip(pal, 0, 255)).astype(np.uint8)
+        else:                               # decal levels: the segment's own colours
+            base = np.concatenate([wall_rgb[:, None, :] * gain_lv[:, None] + OFFWHITE_RGB * white_lv[:, None],
+                                   appearance.decal_rgb], axis=1)                  # (S, L, 3)
+            pal = gain.astype(np.float32)[:, :, None, None] * base[:, None]
+            pal += 0.5
+            np.clip(pal, 0, 255, out=pal)
+            pal = pal.astype(np.uint8)
             self._n_pal_levels = N_LEVELS + N_DECAL
             self._atlas = appearance.atlas.reshape(-1)
             self._atlas_mip_stride = appearance.atlas.shape[1] * WALL_V
             self._seg_u0v = (appearance.u0 * WALL_V).astype(np.int64)
             self._seg_umax = (appearance.ulen - 1).astype(np.int64)
             g = appearance.floor_grid
-            self._floor_grid = (g.reshape(-1) * self._mat_block).astype(np.int32)
+            self._floor_grid = g.reshape(-1).astype(np.int32) * np.int32(self._mat_block)
             self._grid_nx, self._grid_ny = g.shape[1], g.shape[0]
             self._grid_origin = appearance.grid_origin
         self._seg_pal_base = (self._bg_size
                               + np.arange(S) * (_WALL_DIST_BINS * self._n_pal_levels)).astype(np.int64)
-        self._set_palette(np.round(np.clip(pal, 0, 255)).astype(np.uint8).reshape(-1, 3), None)
+        self._set_palette(pal.reshape(-1, 3), None)
         self._scene_key = key
         self._humans_key = None                     # human part moved: rebuild its offsets
 

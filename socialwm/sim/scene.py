@@ -71,7 +71,7 @@ def make_scene(family: str, split: str, index: int, appearance: str = "uniform")
                  polys, bounds, seed, appearance=appearance, layout=layout)
 
 
-@functools.lru_cache(maxsize=8)
+@functools.lru_cache(maxsize=48)
 def _appearance_of(family: str, split: str, index: int):
     from socialwm.sim.textures import HomeAppearance
 
@@ -82,7 +82,8 @@ def _appearance_of(family: str, split: str, index: int):
 def scene_appearance(scene: Scene):
     """The renderer's per-scene look (`textures.HomeAppearance`, pass it as EgoRenderer.render's
     `appearance`) of a distinct home; None for uniform scenes. Built from the scene seed (the
-    same in every process) and cached for the last few scenes (its wall atlas is a few MB)."""
+    same in every process) and cached for the last 48 scenes (5-8 MB each, mostly its wall atlas), so that
+    collection cycling through a split's scenes builds each once."""
     if scene.appearance != "distinct":
         return None
     return _appearance_of(scene.family, scene.split, scene.index)

@@ -282,6 +282,15 @@ def _floor_materials():
     return np.stack(mats)
 
 
+@functools.lru_cache(maxsize=1)
+def drifted_wall_tables():
+    """(mips, 3, 8, U, V) uint8: `wall_mip_tables` with the wall's own levels (<= 23) shifted by
+    -1, 0, +1 (tone drift along a distinct home's walls), mortar / trim levels unchanged."""
+    lv = wall_mip_tables().astype(np.int16).transpose(1, 0, 2, 3)       # (M, 8, U, V)
+    out = [np.where(lv <= 23, np.clip(lv + d, 0, 23), lv) for d in (-1, 0, 1)]
+    return np.ascontiguousarray(np.stack(out, axis=1).astype(np.uint8))
+
+
 def _hsv(h, s, v):
     """HSV in [0, 1] -> RGB float 0..255."""
     i = int(h * 6) % 6
@@ -298,7 +307,7 @@ class HomeAppearance:
     looks into, or the furniture piece); atlas (mips, cols, WALL_V) uint8 palette levels: every
     segment's own, non-repeating strip (u0[s] .. u0[s] + ulen[s] texel columns) with a per-wall
     phase and slow tone drift, door frames, windows and pictures painted as decal levels
-    (>= N_LEVELS) whose colours are decal_rgb (S, N_DECAL, 3); floor_grid (ny, nx) int32 floor
+    (>= N_LEVELS) whose colours are decal_rgb (S, N_DECAL, 3); floor_grid (ny, nx) int16 floor
     material per ROOM_GRID_RES_M cell from grid_origin (x, y) m; key identifies it."""
 
     def __init__(self, walls, wall_texture, wall_rgb, layout, bounds, seed):
@@ -329,8 +338,7 @@ class HomeAppearance:
         for i, (rx0, ry0, rx1, ry1) in enumerate(rooms):
             room_id[np.ix_((cy >= ry0) & (cy < ry1), (cx >= rx0) & (cx < rx1))] = i
         self.grid_origin = (x0, y0)
-        self.room_id = room_id
-        self.floor_grid = room_mat[np.maximum(room_id, 0)].astype(np.int32)
+        self.floor_grid = room_mat[np.maximum(room_id, 0)].astype(np.int16)
 
         def room_at(p):
             ix = np.clip(((p[:, 0] - x0) / ROOM_GRID_RES_M).astype(int), 0, nx - 1)
@@ -370,13 +378,9 @@ class HomeAppearance:
         phase = rng.integers(0, WALL_U, S)
         drift_p = rng.uniform(2.0, 5.0, S) * k
         drift_a = rng.uniform(0.0, 2 * np.pi, S)
-        mips = wall_mip_tables()                                        # (8, M, U, V)
-        atlas = mips[tex[seg_of] % len(mips), :, (ucol + phase[seg_of]) % WALL_U, :]  # (cols, M, V)
-        drift = np.round(1.2 * np.sin(2 * np.pi * ucol / drift_p[seg_of] + drift_a[seg_of]))
-        lv = atlas.astype(np.int16)
-        dark = lv <= 23
-        lv = np.where(dark, np.clip(lv + drift[:, None, None].astype(np.int16), 0, 23), lv)
-        atlas = np.ascontiguousarray(lv.astype(np.uint8).transpose(1, 0, 2))   # (M, cols, V)
+        drift = np.round(1.2 * np.sin(2 * np.pi * ucol / drift_p[seg_of] + drift_a[seg_of])).astype(np.int64)
+        atlas = drifted_wall_tables()[:, drift + 1, tex[seg_of] % len(WALL_TEXTURE_NAMES),
+                                      (ucol + phase[seg_of]) % WALL_U, :]         # (M, cols, V)
 
         decal = np.zeros((S, N_DECAL, 3), np.float64)
         frame_rgb = np.array([[236, 232, 222], [92, 60, 40], [60, 62, 66], [170, 40, 40]], np.float64)
@@ -459,7 +463,7 @@ class HomeAppearance:
                 else:
                     q = (fu + fv > 1.0).astype(int) * 2
                 atlas[:, u0[s] + ia: u0[s] + ib, ja:jb] = (N_LEVELS + lv0 + q).astype(np.uint8)
-        self.atlas = atlas
+        self.atlas = np.ascontiguousarray(atlas)
         self.u0, self.ulen = u0, ulen
         self.decal_rgb = decal.astype(np.float32)
         self.key = ("distinct", int(seed), S)
