@@ -60,6 +60,21 @@ def test_distinct_keeps_geometry_and_changes_the_look():
     assert make_scene("transfer", "train", 0, "distinct").appearance == "uniform"
 
 
+def test_distinct_walls_are_the_same_lines_and_depth():
+    sc = make_scene("home", "train", 4, "distinct")
+    a = scene_appearance(sc)
+    assert len(a.walls) > len(sc.walls)                         # faces split at room edges
+    length = lambda w: np.hypot(*(w[:, 1] - w[:, 0]).T).sum()  # noqa: E731
+    assert length(a.walls) == pytest.approx(length(sc.walls))
+    ren = EgoRenderer(CameraConfig(width=64, height=48))
+    b = sc.bounds
+    for k in range(6):
+        pose = (b[0] + (b[2] - b[0]) * (0.1 + 0.15 * k), b[1] + (b[3] - b[1]) * (0.3 + 0.08 * k), 1.1 * k)
+        _, d_u = ren.render(sc.walls, sc.wall_texture, sc.wall_rgb, pose, NO_H, NO_RGB, "home")
+        _, d_d = ren.render(sc.walls, sc.wall_texture, sc.wall_rgb, pose, NO_H, NO_RGB, "home", appearance=a)
+        np.testing.assert_allclose(d_d, d_u, atol=1e-4)
+
+
 def test_distinct_is_deterministic_from_the_seed():
     sc = make_scene("home", "val", 1, "distinct")
     a = scene_appearance(sc)
@@ -89,8 +104,8 @@ def test_rooms_differ_in_walls_and_floor():
     floors = np.array(floors)
     gaps = np.abs(floors[:, None] - floors[None]).sum(-1)[np.triu_indices(len(floors), 1)]
     assert gaps.min() > 3.0
-    face = a.wall_rgb[a.wall_texture != sc.wall_texture]
-    assert len(np.unique(face, axis=0)) >= 3                    # several wall colours, not 2 sides
+    looks = np.unique(np.c_[a.wall_texture, a.wall_rgb], axis=0)
+    assert len(looks) >= len(rooms) + 2                        # a look per room, furniture kinds
     assert (a.atlas >= 32).any()                               # decals: frames, windows, pictures
 
 

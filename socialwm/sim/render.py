@@ -306,12 +306,12 @@ class EgoRenderer:
         """walls (S,2,2) m; wall_texture (S,) int in 0..7; wall_rgb (S,3) uint8;
         robot_pose (3,) x, y, yaw (rad, CCW from +x); humans_xy (N,2) m; human_rgb (N,3) uint8;
         style 'home' | 'transfer' (floor and ceiling look); appearance: a distinct home's
-        `textures.HomeAppearance` (`scene.scene_appearance`; it replaces wall_texture, wall_rgb
-        and the home floor) or None.
+        `textures.HomeAppearance` (`scene.scene_appearance`; its walls, the same lines split at
+        room edges, replace walls, wall_texture and wall_rgb, and its floors the home floor) or None.
         Returns rgb (H,W,3) uint8 and depth (H,W) float32 m along the optical axis
         (max_depth_m where no wall is hit; floor / ceiling depth clipped to max_depth_m)."""
         x, y, yaw = float(robot_pose[0]), float(robot_pose[1]), float(robot_pose[2])
-        walls = np.asarray(walls, np.float64).reshape(-1, 2, 2)
+        walls = np.asarray(walls if appearance is None else appearance.walls, np.float64).reshape(-1, 2, 2)
         humans_xy = np.asarray(humans_xy, np.float64).reshape(-1, 2)
         S, N = len(walls), len(humans_xy)
         self._prepare_scene(walls, wall_texture, wall_rgb, appearance)

@@ -303,6 +303,8 @@ def _hsv(h, s, v):
 class HomeAppearance:
     """Per-scene look of a distinct home, deterministic from the scene seed.
 
+    walls (S, 2, 2): the scene's wall segments split where a face passes from one room to the
+    next (the same lines; the renderer casts against these);
     wall_texture (S,), wall_rgb (S, 3): per-segment texture kind and base colour (the room a face
     looks into, or the furniture piece); atlas (mips, cols, WALL_V) uint8 palette levels: every
     segment's own, non-repeating strip (u0[s] .. u0[s] + ulen[s] texel columns) with a per-wall
@@ -320,7 +322,8 @@ class HomeAppearance:
         # ----- per-room wall kind / colour and floor material -----
         kinds = np.array([0, 1, 2, 3, 4, 5, 6, 7])
         pk = np.array([3, 0.5, 1.5, 1.5, 2, 1, 1, 2.0])
-        room_tex = rng.choice(kinds, R, p=pk / pk.sum())
+        first = rng.choice(kinds, min(R, len(kinds)), replace=False, p=pk / pk.sum())  # rooms differ
+        room_tex = np.concatenate([first, rng.choice(kinds, R - len(first), p=pk / pk.sum())])
         room_tex[0] = rng.choice([0, 7, 2])                   # corridor: plain, wainscot, panels
         hues = (rng.random() + np.arange(R) * 0.618034) % 1.0  # spread hues over the rooms
         room_rgb = np.stack([_hsv(hues[i], rng.uniform(0.12, 0.45), rng.uniform(0.72, 0.93))
@@ -345,14 +348,16 @@ class HomeAppearance:
             iy = np.clip(((p[:, 1] - y0) / ROOM_GRID_RES_M).astype(int), 0, ny - 1)
             return room_id[iy, ix]
 
-        # ----- per-segment: facing room, furniture pieces -----
+        # ----- segments split where they pass from one room to the next (same lines) -----
+        walls, parent, offset = _split_at_rooms(walls, rooms)
+        S = len(walls)
         p0, p1 = walls[:, 0], walls[:, 1]
         e = p1 - p0
         seg_len = np.hypot(e[:, 0], e[:, 1])
         normal = np.stack([e[:, 1], -e[:, 0]], 1) / np.maximum(seg_len, 1e-9)[:, None]  # outward (CCW)
         face_room = room_at((p0 + p1) / 2 + 0.08 * normal)
-        tex = np.asarray(wall_texture, np.int64).copy()
-        rgb = np.asarray(wall_rgb, np.float64).reshape(-1, 3).copy()
+        tex = np.asarray(wall_texture, np.int64)[parent]
+        rgb = np.asarray(wall_rgb, np.float64).reshape(-1, 3)[parent]
         furn = tex == HOME_FURNITURE_TEX
         wall_face = ~furn & (face_room >= 0)
         tex[wall_face] = room_tex[face_room[wall_face]]
@@ -361,8 +366,8 @@ class HomeAppearance:
         furn_rgb = np.array([[150, 100, 60], [95, 62, 40], [200, 190, 170], [60, 80, 110],
                              [170, 60, 50], [80, 110, 80], [210, 210, 205], [120, 120, 125],
                              [185, 145, 95], [45, 45, 50]], np.float64)
-        for b in np.unique(np.flatnonzero(furn) // 4):        # 4 segments per box
-            s4 = slice(4 * b, 4 * b + 4)
+        for b in np.unique(parent[furn] // 4):                 # 4 segments per box
+            s4 = (parent // 4) == b
             tex[s4] = rng.choice(furn_kinds)
             rgb[s4] = furn_rgb[rng.integers(len(furn_rgb))] * rng.uniform(0.9, 1.1)
         self.wall_texture = tex
@@ -375,12 +380,15 @@ class HomeAppearance:
         cols = int(ulen.sum())
         seg_of = np.repeat(np.arange(S), ulen)
         ucol = np.arange(cols) - u0[seg_of]
-        phase = rng.integers(0, WALL_U, S)
-        drift_p = rng.uniform(2.0, 5.0, S) * k
-        drift_a = rng.uniform(0.0, 2 * np.pi, S)
-        drift = np.round(1.2 * np.sin(2 * np.pi * ucol / drift_p[seg_of] + drift_a[seg_of])).astype(np.int64)
+        n_par = int(parent.max()) + 1 if S else 0
+        phase = rng.integers(0, WALL_U, n_par)                 # per original wall: pieces join up
+        drift_p = rng.uniform(2.0, 5.0, n_par) * k
+        drift_a = rng.uniform(0.0, 2 * np.pi, n_par)
+        par = parent[seg_of]
+        upar = ucol + np.round(offset * k).astype(np.int64)[seg_of]   # texel along the original wall
+        drift = np.round(1.2 * np.sin(2 * np.pi * upar / drift_p[par] + drift_a[par])).astype(np.int64)
         atlas = drifted_wall_tables()[:, drift + 1, tex[seg_of] % len(WALL_TEXTURE_NAMES),
-                                      (ucol + phase[seg_of]) % WALL_U, :]         # (M, cols, V)
+                                      (upar + phase[par]) % WALL_U, :]           # (M, cols, V)
 
         decal = np.zeros((S, N_DECAL, 3), np.float64)
         frame_rgb = np.array([[236, 232, 222], [92, 60, 40], [60, 62, 66], [170, 40, 40]], np.float64)
@@ -465,8 +473,36 @@ class HomeAppearance:
                 atlas[:, u0[s] + ia: u0[s] + ib, ja:jb] = (N_LEVELS + lv0 + q).astype(np.uint8)
         self.atlas = np.ascontiguousarray(atlas)
         self.u0, self.ulen = u0, ulen
+        self.walls = walls
         self.decal_rgb = decal.astype(np.float32)
         self.key = ("distinct", int(seed), S)
+
+
+def _split_at_rooms(walls, rooms):
+    """Split axis-aligned segments at the room rectangles' edges that cross them (only rooms whose
+    side lies on the segment's line, within 0.15 m). Returns walls (S', 2, 2), parent (S',) index
+    of the original segment, offset (S',) m of each piece's start along its parent."""
+    out, parent, offset = [], [], []
+    rooms = np.asarray(rooms, np.float64).reshape(-1, 4)
+    for i, (a, b) in enumerate(np.asarray(walls, np.float64)):
+        horiz = abs(a[1] - b[1]) < 1e-9
+        ax, fixed = (0, a[1]) if horiz else (1, a[0])
+        lo, hi = (rooms[:, 1], rooms[:, 3]) if horiz else (rooms[:, 0], rooms[:, 2])
+        near = (np.abs(lo - fixed) < 0.15) | (np.abs(hi - fixed) < 0.15)
+        cuts = rooms[near][:, [0, 2]] if horiz else rooms[near][:, [1, 3]]
+        u_a, u_b = a[ax], b[ax]
+        lo_u, hi_u = min(u_a, u_b), max(u_a, u_b)
+        cuts = np.unique(cuts[(cuts > lo_u + 1e-6) & (cuts < hi_u - 1e-6)])
+        if abs(a[0] - b[0]) > 1e-9 and abs(a[1] - b[1]) > 1e-9:
+            cuts = cuts[:0]                                   # not axis-aligned: keep whole
+        cuts = cuts if u_b > u_a else cuts[::-1]
+        pts = [a] + [np.where(np.arange(2) == ax, c, a) for c in cuts] + [b]
+        for p, q in zip(pts[:-1], pts[1:]):
+            out.append([p, q])
+            parent.append(i)
+            offset.append(float(np.hypot(*(p - a))))
+    return (np.asarray(out, np.float64).reshape(-1, 2, 2), np.asarray(parent, np.int64),
+            np.asarray(offset, np.float64))
 
 
 def _floor_materials_names():
