@@ -414,9 +414,11 @@ class EgoRenderer:
         cf3 = cf.reshape(r1 - r0, 2, W)
         cf3 += np.array([[(x - gx) / ROOM_GRID_RES_M], [(y - gy) / ROOM_GRID_RES_M]], np.float32)
         ci[...] = cf
-        np.clip(ci[:, :W], 0, self._grid_nx - 1, out=ci[:, :W])
-        np.clip(ci[:, W:], 0, self._grid_ny - 1, out=ci[:, W:])
-        cell = ci[:, W:] * self._grid_nx
+        cu = ci.view(np.uint32)                 # negative -> huge, so one minimum clamps both ends
+        np.minimum(cu[:, :W], self._grid_nx - 1, out=cu[:, :W])
+        np.minimum(cu[:, W:], self._grid_ny - 1, out=cu[:, W:])
+        cell = self._wall_i[r0:r1]
+        np.multiply(ci[:, W:], self._grid_nx, out=cell)
         cell += ci[:, :W]
         self._idx[r0:r1] += self._floor_grid.take(cell)
 
@@ -433,7 +435,7 @@ class EgoRenderer:
             col_base += mip * (WALL_V * WALL_U)
             wall_tex = self._wall_tex
         else:                                  # the segment's own atlas strip, not repeating
-            np.clip(iu, 0, self._seg_umax[seg], out=iu)
+            np.clip(iu, 0, self._seg_umax[seg], out=iu)     # columns without a hit: any texel
             col_base = self._seg_u0v[seg] + iu * WALL_V
             col_base += mip * self._atlas_mip_stride
             wall_tex = self._atlas

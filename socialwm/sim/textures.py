@@ -356,6 +356,25 @@ class HomeAppearance:
         seg_len = np.hypot(e[:, 0], e[:, 1])
         normal = np.stack([e[:, 1], -e[:, 0]], 1) / np.maximum(seg_len, 1e-9)[:, None]  # outward (CCW)
         face_room = room_at((p0 + p1) / 2 + 0.08 * normal)
+        # pieces shorter than a wall's thickness (inside a junction) take a neighbour's room,
+        # then consecutive pieces that face the same room merge back into one segment
+        short = seg_len < t + 0.02
+        for i in np.flatnonzero(short):
+            if i > 0 and parent[i - 1] == parent[i]:
+                face_room[i] = face_room[i - 1]
+        for i in np.flatnonzero(short)[::-1]:
+            if i + 1 < S and parent[i + 1] == parent[i] and (i == 0 or parent[i - 1] != parent[i]):
+                face_room[i] = face_room[i + 1]
+        new_run = np.ones(S, bool)
+        new_run[1:] = (parent[1:] != parent[:-1]) | (face_room[1:] != face_room[:-1])
+        first = np.flatnonzero(new_run)
+        last = np.append(first[1:], S) - 1
+        walls = np.stack([walls[first, 0], walls[last, 1]], axis=1)
+        parent, offset, face_room = parent[first], offset[first], face_room[first]
+        S = len(walls)
+        p0, p1 = walls[:, 0], walls[:, 1]
+        e = p1 - p0
+        seg_len = np.hypot(e[:, 0], e[:, 1])
         tex = np.asarray(wall_texture, np.int64)[parent]
         rgb = np.asarray(wall_rgb, np.float64).reshape(-1, 3)[parent]
         furn = tex == HOME_FURNITURE_TEX
