@@ -99,14 +99,16 @@ class TopologicalMemory:
 
 def _render_views(poses: np.ndarray, scene, cam_cfg, family) -> np.ndarray:
     from socialwm.sim.render import EgoRenderer
+    from socialwm.sim.scene import scene_appearance
 
     renderer = EgoRenderer(cam_cfg)
+    appearance = scene_appearance(scene)   # a distinct home's look (sim.appearance), None for uniform
     style = scene.family if family is None else family
     no_humans, no_rgb = np.zeros((0, 2)), np.zeros((0, 3), np.uint8)
     out = np.empty((len(poses), cam_cfg.height, cam_cfg.width, 3), np.uint8)
     for k, pose in enumerate(poses):
         rgb, _ = renderer.render(scene.walls, scene.wall_texture, scene.wall_rgb, pose,
-                                 no_humans, no_rgb, style)
+                                 no_humans, no_rgb, style, appearance=appearance)
         out[k] = rgb
     return out
 
