@@ -176,6 +176,18 @@ eval:                      # stages 05 / 06: closed loop, no keep-out gate (docs
   batch_episodes: 1        # episodes per process stepped in lockstep (batched encoder / world model; 1 = one at a time)
   plot_episodes: 4
   progress: true
+  # image-goal diagnostics (stage 06 -> eval_image/diagnostics.json; docs/metrics.md)
+  diag_radii_m: [0.5, 1.0]         # closest-approach SR radii (the headline SR stays at sim.episode.success_radius_m)
+  diag_landscape_episodes: 1       # routes whose goal + diag_landscape_nodes nodes get a cost landscape (0 = none)
+  diag_landscape_nodes: 1          # intermediate nodes per route, spread along it
+  diag_radius_m: 2.0               # landscape views within this distance of the node ...
+  diag_step_m: 0.4                 # ... on this grid (free cells only)
+  diag_yaws_deg: [-45.0, 0.0, 45.0]  # ... at the node's yaw + each offset
+  diag_costs: [cosine_flat, cosine_token, mse]  # eq. 10 flattened cosine | mean per-token cosine | MSE (DINO-WM / LeWM)
+  diag_spaces: [encoder, planner]  # frozen encoder tokens | the planner's latents (world-model projector)
+  diag_states: 8                   # logged planning steps per image goal whose K candidates are ranked (0 = none)
+  diag_batch: 64                   # views per encoder batch
+  diag_bootstrap: 1000             # resamples of the diagnostics' intervals
 
 ablations:                 # stage 07 (paper sections 4.4-4.8); rows reuse stage 05 / 06 logs where the run is identical
   run: [goals, planners, realizable_id, latent]

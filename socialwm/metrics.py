@@ -292,3 +292,115 @@ def roc_curve(scores: np.ndarray, labels: np.ndarray, points: int = 200) -> tupl
     fp = np.cumsum(~labels[order]) / max((~labels).sum(), 1)
     idx = np.unique(np.linspace(0, len(scores) - 1, min(points, len(scores))).astype(int))
     return np.concatenate([[0.0], fp[idx]]), np.concatenate([[0.0], tp[idx]])
+
+
+# ------------------------------------------------------------------------------------------------
+# goal approach at other radii and subgoal progress (image-goal diagnostics)
+# ------------------------------------------------------------------------------------------------
+APPROACH_RADII_M: tuple[float, ...] = (0.5, 1.0)
+
+
+def approach_key(radius_m: float) -> str:
+    """Rate name of 'closest approach within radius_m', e.g. 0.5 -> 'SR@0.5', 1 -> 'SR@1.0'."""
+    text = f"{float(radius_m):g}"
+    return f"SR@{text}" if "." in text or "e" in text else f"SR@{text}.0"
+
+
+def goal_approach(robot: np.ndarray, goal: np.ndarray, end_step: int, radii_m: Sequence[float] = APPROACH_RADII_M
+                  ) -> dict:
+    """Closest approach to the final goal over frames 0..end_step (the episode's end frame, as
+    `episode_metrics` returns it in 'steps'; frames after it are ignored like every other metric).
+
+    robot (T+1, 2+) poses [m]; goal (2,) [m]. Returns closest_goal_m (min over those frames of the
+    robot-goal distance [m]) and, per radius r, approach_key(r) -> bool: closest_goal_m <= r (the
+    robot came within r of the goal at least once before the episode ended; a later collision does
+    not undo it, unlike the headline SR)."""
+    robot = np.asarray(robot, np.float64)
+    end = int(end_step)
+    if robot.ndim != 2 or robot.shape[1] < 2 or not 0 <= end < robot.shape[0]:
+        raise ValueError(f"robot must be (T+1, 2+) with end_step in [0, T], got {robot.shape}, {end_step!r}")
+    dist = np.linalg.norm(robot[: end + 1, :2] - np.asarray(goal, np.float64)[:2], axis=1)
+    closest = float(dist.min())
+    out: dict = {"closest_goal_m": closest}
+    for r in radii_m:
+        _check_positive("radius_m", r)
+        out[approach_key(r)] = bool(closest <= r)
+    return out
+
+
+def node_progress(robot: np.ndarray, route: np.ndarray, spacing_m: float, end_step: int,
+                  subgoal_index: np.ndarray | None = None) -> dict:
+    """Progress along the topological memory (socialwm.eval.topomap): the memory replayed on the
+    robot's positions of frames 0..end_step, as the policy tracks it. Returns
+
+    current (end_step+1,) int: the memory's current node at each frame (monotone; the subgoal is the
+    next node); share (end_step+1,): current / (N - 1), the share of route nodes passed (1.0 at the
+    goal node; 1.0 when the route has one node); n_nodes N; and, when the log's subgoal_index (T,)
+    is given (the policy's per-step subgoal; -1 = the final goal), index_mismatch: the steps t <
+    end_step (or len(subgoal_index)) whose logged subgoal differs from min(current[t] + 1, N - 1)."""
+    from socialwm.eval.topomap import TopologicalMemory
+
+    robot = np.asarray(robot, np.float64)
+    end = int(end_step)
+    memory = TopologicalMemory.from_route(np.asarray(route, np.float64), spacing_m)
+    current = np.array([memory.current_node(robot[t, :2]) for t in range(end + 1)], np.int64)
+    n = len(memory)
+    share = current / (n - 1) if n > 1 else np.ones(len(current))
+    out = {"current": current, "share": share.astype(np.float64), "n_nodes": n}
+    if subgoal_index is not None:
+        logged = np.asarray(subgoal_index).reshape(-1)
+        m = min(len(logged), end)
+        if m and np.all(logged[:m] >= 0):
+            out["index_mismatch"] = int(np.count_nonzero(logged[:m] != np.minimum(current[:m] + 1, n - 1)))
+    return out
+
+
+def approach_from_npz(path: str | os.PathLike, spacing_m: float | None = None,
+                      radii_m: Sequence[float] = APPROACH_RADII_M, **thresholds) -> dict:
+    """`goal_approach` (and, with spacing_m, `node_progress`'s share under 'progress') of a logged
+    episode; the end frame is `metrics_from_npz`'s with the same thresholds. Returns the
+    `episode_metrics` dict with those keys added."""
+    row = metrics_from_npz(path, **thresholds)
+    data = io.load_npz(path, "episode log")
+    row.update(goal_approach(data["robot"], data["goal"], row["steps"], radii_m))
+    if spacing_m is not None and "route" in data:
+        prog = node_progress(data["robot"], data["route"], spacing_m, row["steps"], data.get("subgoal_index"))
+        row["progress"] = prog["share"]
+        row["n_nodes"] = prog["n_nodes"]
+        if "index_mismatch" in prog:
+            row["subgoal_index_mismatch"] = prog["index_mismatch"]
+    return row
+
+
+def aggregate_approach(rows: Sequence[Mapping], radii_m: Sequence[float] = APPROACH_RADII_M,
+                       n_boot: int = 1000, seed: int = 0) -> dict:
+    """SR (the headline, at the success radius) and approach_key(r) for each radius: means over episodes
+    with 95% percentile bootstrap intervals from one seeded (n_boot, n) resampling, as `aggregate`
+    draws; closest_goal_m: the median (and its interval, from the same resamples) over episodes."""
+    if not rows:
+        raise ValueError("aggregate_approach needs at least one episode, got none")
+    keys = ["success"] + [approach_key(r) for r in radii_m]
+    values = np.array([[float(row[k]) for k in keys] for row in rows], np.float64)       # (n, k)
+    idx = _bootstrap_indices(len(rows), n_boot, seed)
+    ci = _percentile_ci(values, idx, alpha=0.05)
+    closest = np.array([float(row["closest_goal_m"]) for row in rows])
+    med_boot = np.median(closest[idx], axis=1)
+    out: dict = {"episodes": len(rows)}
+    names = ["SR"] + keys[1:]
+    out.update({name: float(v) for name, v in zip(names, values.mean(axis=0))})
+    out["closest_goal_m"] = float(np.median(closest))
+    out["ci95"] = {name: [float(lo), float(hi)] for name, (lo, hi) in zip(names, ci)}
+    out["ci95"]["closest_goal_m"] = [float(np.quantile(med_boot, 0.025)), float(np.quantile(med_boot, 0.975))]
+    return out
+
+
+def progress_curve(shares: Sequence[np.ndarray], successes: Sequence[bool], steps: int) -> np.ndarray:
+    """(steps+1,) mean over episodes of the share of route nodes passed at frames 0..steps; an episode
+    that ended holds its last share (1.0 after a success)."""
+    curve = np.zeros(int(steps) + 1)
+    for share, ok in zip(shares, successes):
+        share = np.asarray(share, np.float64)
+        full = np.full(len(curve), 1.0 if ok else float(share[-1]))
+        full[: min(len(share), len(curve))] = share[: len(curve)]
+        curve += full
+    return curve / max(len(shares), 1)

@@ -28,6 +28,15 @@ class EvalConfig:
     episodes each process steps in lockstep, batching the encoder and the world model across them
     (1 = one at a time; the logs equal the one-at-a-time ones up to float rounding; docs/method.md);
     plot_episodes: episodes per method drawn in the report's top-down figure.
+
+    Image-goal diagnostics (stage 06, socialwm/eval/diagnostics.py; docs/metrics.md): diag_radii_m: the
+    wider radii of the closest-approach SR (the headline SR keeps sim.episode.success_radius_m);
+    diag_landscape_episodes: test routes whose goal and `diag_landscape_nodes` intermediate nodes get a
+    goal-cost landscape (0 = none), views on a `diag_step_m` grid within `diag_radius_m` of the node at
+    the node's yaw + each of `diag_yaws_deg`; diag_costs: the costs scored (socialwm.eval.landscape.COSTS);
+    diag_spaces: the latent spaces ('encoder' tokens, 'planner' latents after the projector);
+    diag_states: logged planning steps per image goal whose K candidates are ranked three ways (0 =
+    none); diag_batch: views per encoder batch; diag_bootstrap: resamples of every diagnostic interval.
     """
 
     episodes: int = field(default=100, metadata={"min": 1, "max": 100000})
@@ -40,9 +49,30 @@ class EvalConfig:
     batch_episodes: int = field(default=1, metadata={"min": 1, "max": 256})
     plot_episodes: int = field(default=4, metadata={"min": 0, "max": 64})
     progress: bool = True
+    diag_radii_m: tuple[float, ...] = (0.5, 1.0)
+    diag_landscape_episodes: int = field(default=1, metadata={"min": 0, "max": 10000})
+    diag_landscape_nodes: int = field(default=1, metadata={"min": 0, "max": 1000})
+    diag_radius_m: float = field(default=2.0, metadata={"min": 0.1, "max": 10.0})
+    diag_step_m: float = field(default=0.4, metadata={"min": 0.05, "max": 5.0})
+    diag_yaws_deg: tuple[float, ...] = (-45.0, 0.0, 45.0)
+    diag_costs: tuple[str, ...] = ("cosine_flat", "cosine_token", "mse")
+    diag_spaces: tuple[str, ...] = ("encoder", "planner")
+    diag_states: int = field(default=8, metadata={"min": 0, "max": 100000})
+    diag_batch: int = field(default=64, metadata={"min": 1, "max": 4096})
+    diag_bootstrap: int = field(default=1000, metadata={"min": 1, "max": 100000})
 
     def __post_init__(self):
         check_bounds(self)
+        from socialwm.eval.landscape import COSTS
+
+        for name in self.diag_costs:
+            if name not in COSTS:
+                raise ValueError(f"EvalConfig.diag_costs: unknown cost {name!r} (choose from {', '.join(COSTS)})")
+        for name in self.diag_spaces:
+            if name not in ("encoder", "planner"):
+                raise ValueError(f"EvalConfig.diag_spaces: unknown space {name!r} (choose from encoder, planner)")
+        if any(not (r > 0) for r in self.diag_radii_m):
+            raise ValueError(f"EvalConfig.diag_radii_m must be > 0, got {self.diag_radii_m}")
         if self.image_episodes > self.episodes:
             raise ValueError(f"EvalConfig.image_episodes ({self.image_episodes}) must not exceed episodes "
                              f"({self.episodes}): the image goals play the first N of the home episodes")
