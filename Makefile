@@ -38,7 +38,7 @@ ABLATE    := $(A)/ablations/summary.json
 REPORT    := $(A)/report/summary.json
 EVAL_SRC  := $(wildcard socialwm/eval/*.py) $(wildcard socialwm/planner/*.py) socialwm/baselines/astar.py \
              socialwm/baselines/orca.py socialwm/baselines/route_follower.py socialwm/metrics.py \
-             socialwm/report/eval.py $(REPORT_CORE) \
+             socialwm/report/eval.py socialwm/report/image_diag.py $(REPORT_CORE) \
              $(wildcard socialwm/cvae/*.py) socialwm/checkpoints.py $(wildcard socialwm/encoders/*.py) socialwm/wm/model.py \
              socialwm/kinematics.py
 

@@ -266,3 +266,15 @@ def run(setup, goals, tau: float | None, log=None) -> dict:
                 log.info("diagnostics: candidate rankings at %d state(s) of %s", ev.diag_states, goal)
             out["ranking"][goal] = rankings(policy, episode_logs(d), specs, sim, goal, ev, ev.subgoal_spacing_m)
     return out
+
+
+def write(path: Path, diag: dict) -> dict:
+    """Write diagnostics.json, keeping the approach and ranking parts of goals this run did not replay
+    (`make eval GOAL=...` replays one goal); returns what was written."""
+    path = Path(path)
+    if path.exists():
+        old = io.read_json(path, "image diagnostics")
+        for part in ("approach", "ranking"):
+            diag[part] = {**old.get(part, {}), **diag.get(part, {})}
+    io.write_json(path, diag)
+    return diag
