@@ -9,16 +9,18 @@ frozen encoder's tokens, or the planner's latents) and every cost in `COSTS` sco
 node image's latent. `summarize` says where the cost's minimum lies and how well the cost orders the
 views by their distance from the node.
 
-Pure functions of a scene, a camera config and an encode function; no world model.
+Pure functions of a scene, a camera config and an encode function; no world model. torch is imported
+where it is used, so the params loader can check cost names against `COSTS` without it.
 """
 from __future__ import annotations
 
 import math
-from typing import Callable, Sequence
+from typing import TYPE_CHECKING, Callable, Sequence
 
 import numpy as np
-import torch
-import torch.nn.functional as F
+
+if TYPE_CHECKING:
+    import torch
 
 BANDS_M: tuple[tuple[float, float], ...] = ((0.0, 0.5), (0.5, 1.0), (1.0, 2.0))
 
@@ -33,6 +35,8 @@ def cost_cosine_flat(z: torch.Tensor, z_goal: torch.Tensor) -> torch.Tensor:
 
 def cost_cosine_token(z: torch.Tensor, z_goal: torch.Tensor) -> torch.Tensor:
     """Minus the mean over the M tokens of each token's cosine similarity to the goal's same token."""
+    import torch.nn.functional as F
+
     return -F.cosine_similarity(z, z_goal[None].expand_as(z), dim=-1).mean(dim=-1)
 
 
@@ -84,6 +88,8 @@ def render_views(poses: np.ndarray, scene, cam_cfg, family: str | None = None) -
 
 def encode(images: np.ndarray, encode_fn: Callable[[np.ndarray], torch.Tensor], batch_size: int = 64) -> torch.Tensor:
     """(P, M, D) float32 latents of images (P, H, W, 3) uint8, encode_fn applied in batches of batch_size."""
+    import torch
+
     out = [encode_fn(images[i:i + batch_size]).float().cpu() for i in range(0, len(images), max(1, batch_size))]
     return torch.cat(out) if out else torch.zeros(0)
 
@@ -93,6 +99,8 @@ def costs(z: torch.Tensor, z_goal: torch.Tensor, names: Sequence[str] = tuple(CO
     unknown = [n for n in names if n not in COSTS]
     if unknown:
         raise ValueError(f"unknown cost(s) {unknown}; choose from {sorted(COSTS)}")
+    import torch
+
     with torch.no_grad():
         return {n: COSTS[n](z.float(), z_goal.float()).double().cpu().numpy() for n in names}
 
