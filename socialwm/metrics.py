@@ -16,6 +16,8 @@ frame is ignored. Human positions that are NaN (padding, or a human not present)
 `aggregate` turns a list of episodes into the metrics.json rates with 95% bootstrap intervals.
 `nearest_human_distance` is the robot-to-nearest-human distance every figure and subset uses.
 `auroc` (with `auroc_interval`, `roc_curve`) scores a residual or a cost against blocked / free labels.
+`goal_approach`, `node_progress`, `approach_from_npz`, `aggregate_approach` and `progress_curve` give the
+image-goal diagnostics' closest approach, SR at wider radii and route progress (docs/metrics.md).
 """
 
 from __future__ import annotations

@@ -156,3 +156,34 @@ def write_sections(diag: dict, report_dir: Path, goals, dpi: int = 90) -> list[P
         add_to_report(path, section_lines(diag, goal, report_dir / "figures", name, dpi))
         out.append(path)
     return out
+
+
+def readme_lines(artifacts: Path) -> list[str]:
+    """The README's short summary of the image-goal diagnostics (empty when stage 06 wrote none)."""
+    path = Path(artifacts) / "eval_image" / "diagnostics.json"
+    if not path.is_file():
+        return []
+    diag = io.read_json(path, "image diagnostics")
+    radii = diag.get("radii_m", [])
+    rows = []
+    for goal, per_method in diag.get("approach", {}).items():
+        a = per_method.get("social_wm", {})
+        if not a.get("episodes"):
+            continue
+        ci = a.get("ci95", {})
+        rank = diag.get("ranking", {}).get(goal, {})
+        top1 = rank.get("imagined_vs_oracle", {})
+        rows.append([f"[{goal}](eval_{goal}.md)", a["episodes"], _interval(a["SR"], ci.get("SR"), pct)]
+                    + [_interval(a[approach_key(r)], ci.get(approach_key(r)), pct) for r in radii]
+                    + [_m(a["closest_goal_m"]), pct(a.get("final_progress")),
+                       f"{pct(top1.get('top1'))} (chance {pct(rank.get('chance'))})" if top1 else "-"])
+    if not rows:
+        return []
+    header = ["goal", "episodes", f"SR@{diag['success_radius_m']:g} % (headline)"] + \
+             [f"{approach_key(r)} %" for r in radii] + ["median closest approach [m]", "route nodes passed %",
+                                                       "imagined vs oracle top-1 %"]
+    return ["### Image goals: diagnostics", "",
+            "Social-WM's closest approach to the goal, the SR within wider radii, the route progress and how often "
+            "the planner's imagined image cost picks the candidate that truly progresses most; from "
+            "`eval_image/diagnostics.json` (stage 06). Details, the cost landscape and the other rankings in each "
+            "goal's report.", "", md_table(header, rows), ""]

@@ -16,6 +16,7 @@ import numpy as np
 from socialwm import io
 from socialwm.errors import ArtifactError
 from socialwm.eval.goals import SETTINGS
+from socialwm.report import image_diag
 from socialwm.report.collisions import anatomy_section
 from socialwm.report.config import ReportConfig
 from socialwm.report.eval import LABELS, RATES, rate_cell
@@ -604,6 +605,7 @@ def readme_lines(profile: str, root: Path, report_dir: Path, inputs: Inputs, wm,
     lines += ["## Main results (paper Table \"main results\")", ""] + main_lines
     lines += ["### How the collisions happened", ""] + anatomy_lines
     lines += ["## Goal settings (paper Table \"goal settings\")", ""] + goal_table(root, abl["goals"])
+    lines += image_diag.readme_lines(root)
     lines += ["## Planners (paper Table \"planners\")", ""] + planners_table(root, abl["planners"])
     lines += ["## Realizable-action learning (paper Table \"realizable-action learning\")", ""] + \
         realizable_table(root, abl["realizable_id"], inputs.diagnostic)
