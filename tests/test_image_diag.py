@@ -179,3 +179,26 @@ def test_sample_states_draws_distinct_logged_steps(tmp_path):
     assert len(flat) == len(set(flat)) == 5
     assert all(0 <= t < (2 if p == paths[0] else 4) for p, t in flat)
     assert sum(len(v) for v in diagnostics.sample_states(paths, 100, seed=0).values()) == 6
+
+
+def test_the_report_section_goes_before_the_paper_differences_once(tmp_path):
+    from socialwm.report import image_diag
+
+    rows = [{"success": s, "SR@0.5": a, "SR@1.0": b, "closest_goal_m": d, "progress": np.array([0.0, p])}
+            for s, a, b, d, p in [(1, 1, 1, 0.1, 1.0), (0, 0, 1, 0.8, 0.5)]]
+    agg = aggregate_approach(rows, (0.5, 1.0), n_boot=50)
+    agg.update(progress_curve=[0.0, 0.75], final_progress=0.75)
+    rank = dict(diagnostics.ranking_summary([{"imagined": [0.1, 0.2], "rendered": [0.2, 0.1],
+                                              "oracle_progress_m": [0.1, 0.0]}], 2, n_boot=10),
+                replay_max_deviation_m=0.0)
+    diag = {"success_radius_m": 0.2, "radii_m": [0.5, 1.0], "approach": {"image_subgoal": {"social_wm": agg}},
+            "ranking": {"image_subgoal": rank}}
+    report = tmp_path / "eval_image_subgoal.md"
+    report.write_text("# t\n\ntable\n\n" + image_diag.MARKER + "\n\n- a\n")
+    for _ in range(2):
+        image_diag.write_sections(diag, tmp_path, ["image_subgoal"], dpi=30)
+    text = report.read_text()
+    assert text.count(image_diag.TITLE) == 1 and text.index(image_diag.TITLE) < text.index(image_diag.MARKER)
+    assert "| Social-WM | 2 | 50.0 [" in text and "0.45 [" in text                # SR@0.2, median closest approach
+    assert "imagined (world model) vs oracle (geodesic) | 100.0 [100.0, 100.0] | 50.0 |" in text
+    assert (tmp_path / "figures" / "eval_image_subgoal_progress.png").is_file()
