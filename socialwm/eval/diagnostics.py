@@ -147,7 +147,7 @@ def rank_state(policy, frames: list, actions: np.ndarray, t: int, pose, z_goal: 
     and the geodesic progress of their end poses toward the target."""
     from socialwm.kinematics import integrate_chunk
     from socialwm.planner.imagine import imagine_candidates
-    from socialwm.planner.select import image_cost
+    from socialwm.planner.select import choose, image_cost, safety_cost
 
     hist_len = policy.history_len
     lo = max(0, t - hist_len + 1)
@@ -166,10 +166,14 @@ def rank_state(policy, frames: list, actions: np.ndarray, t: int, pose, z_goal: 
         views = landscape.render_views(poses.reshape(-1, 3).numpy(), scene, cam_cfg, scene.family)
         z_true = policy.encode_images(views).view(k, h, *z_goal.shape)
         rendered = image_cost(z_true, z_goal).double().cpu().numpy()
+        c_safe = safety_cost(policy.wm, z_hist[-1], chunks, z_future, policy.safety_metric)
+        index, admissible = choose(c_safe, torch.as_tensor(imagined, dtype=c_safe.dtype), policy.tau, policy.fallback)
+        fidelity = torch.nn.functional.cosine_similarity(z_future.flatten(2).float(), z_true.flatten(2).float(), dim=-1)
     d0 = target_field.distance(pose[:2])
     progress = np.array([d0 - target_field.distance(p[-1, :2].tolist()) for p in poses.numpy()])
     return {"step": int(t), "imagined": imagined.tolist(), "rendered": rendered.tolist(),
-            "oracle_progress_m": progress.tolist()}
+            "oracle_progress_m": progress.tolist(), "selected": index, "admissible": int(admissible.sum()),
+            "imagined_true_cos": fidelity.mean(dim=0).cpu().tolist()}
 
 
 def _best(state: dict, which: str) -> int:
@@ -183,7 +187,10 @@ def _scores(state: dict, which: str) -> np.ndarray:
 
 def ranking_summary(states: list[dict], k: int, n_boot: int = 1000, seed: int = 0) -> dict:
     """Top-1 agreement of each pair of rankings (share of states whose best candidates coincide, with
-    its 95% bootstrap interval over states; chance 1/K) and their mean Spearman rank correlation."""
+    its 95% bootstrap interval over states; chance 1/K) and their mean Spearman rank correlation;
+    selected_vs_oracle: the same for the candidate the planner would execute (its admissible choice,
+    over the states with one); imagined_true_cos: per chunk step, the mean cosine similarity of the
+    imagined latent to the rendered view's latent (the world model's fidelity in a static scene)."""
     out: dict = {"states": len(states), "K": int(k), "chance": 1.0 / max(k, 1)}
     if not states:
         return out
@@ -193,6 +200,12 @@ def ranking_summary(states: list[dict], k: int, n_boot: int = 1000, seed: int = 
         rhos = [r for r in rhos if r is not None]
         out[f"{a}_vs_{b}"] = {"top1": float(np.mean(agree)), "ci95": list(bootstrap_ci(agree, n_boot, seed)),
                               "spearman": float(np.mean(rhos)) if rhos else None}
+    chosen = [float(s["selected"] == _best(s, "oracle")) for s in states if s.get("selected") is not None]
+    if chosen:
+        out["selected_vs_oracle"] = {"top1": float(np.mean(chosen)), "ci95": list(bootstrap_ci(chosen, n_boot, seed)),
+                                     "states": len(chosen)}
+    if all("imagined_true_cos" in s for s in states):
+        out["imagined_true_cos"] = np.mean([s["imagined_true_cos"] for s in states], axis=0).tolist()
     return out
 
 

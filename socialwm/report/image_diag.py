@@ -13,7 +13,8 @@ from socialwm.report.figures import md_table, plt, save_figure
 
 MARKER = "## How this setting differs from the paper's"
 TITLE = "## Why image goals fail: diagnostics"
-RANKINGS = {"imagined": "imagined (world model)", "rendered": "rendered (true views)", "oracle": "oracle (geodesic)"}
+RANKINGS = {"imagined": "imagined (world model)", "rendered": "rendered (true views)", "oracle": "oracle (geodesic)",
+            "selected": "planner's admissible choice"}
 
 
 def _interval(value, ci, fmt) -> str:
@@ -93,6 +94,16 @@ def ranking_table(rank: dict) -> str:
     return md_table(header, rows)
 
 
+def fidelity_line(rank: dict) -> list[str]:
+    """The world model's static-scene fidelity: imagined vs rendered latent cosine per chunk step."""
+    cos = rank.get("imagined_true_cos")
+    if not cos:
+        return []
+    steps = ", ".join(f"{c:.3f}" for c in cos)
+    return [f"Cosine similarity of the imagined latent to the rendered view's latent at chunk steps 1..{len(cos)} "
+            f"(mean over states and candidates; the scene of the rendered views has no pedestrians): {steps}.", ""]
+
+
 def section_lines(diag: dict, goal: str, fig_dir: Path, name: str, dpi: int = 90) -> list[str]:
     """The diagnostics section of one image goal's report (markdown lines)."""
     lines = [TITLE, "", "From `eval_image/diagnostics.json` (docs/metrics.md). The headline SR stays at the "
@@ -128,7 +139,8 @@ def section_lines(diag: dict, goal: str, fig_dir: Path, name: str, dpi: int = 90
                   "same cost on the views truly rendered at the candidate's kinematically integrated poses (static "
                   "scene, no pedestrians); oracle: the geodesic progress of the end pose toward the "
                   + ("subgoal node." if "subgoal" in goal else "goal.") + " Every candidate counts (no admissibility "
-                  "mask).", "", ranking_table(rank), ""]
+                  "mask), except in the last row: the candidate the planner would execute (its admissible choice "
+                  "under tau, over the states with one).", "", ranking_table(rank), ""] + fidelity_line(rank)
     return lines
 
 
