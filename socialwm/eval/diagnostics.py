@@ -18,7 +18,6 @@ Three parts, each written to artifacts/<p>/eval_image/diagnostics.json:
 """
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -167,7 +166,8 @@ def rank_state(policy, frames: list, actions: np.ndarray, t: int, pose, z_goal: 
         z_true = policy.encode_images(views).view(k, h, *z_goal.shape)
         rendered = image_cost(z_true, z_goal).double().cpu().numpy()
         c_safe = safety_cost(policy.wm, z_hist[-1], chunks, z_future, policy.safety_metric)
-        index, admissible = choose(c_safe, torch.as_tensor(imagined, dtype=c_safe.dtype), policy.tau, policy.fallback)
+        cost = torch.as_tensor(imagined, dtype=c_safe.dtype, device=c_safe.device)
+        index, admissible = choose(c_safe, cost, policy.tau, policy.fallback)
         fidelity = torch.nn.functional.cosine_similarity(z_future.flatten(2).float(), z_true.flatten(2).float(), dim=-1)
     d0 = target_field.distance(pose[:2])
     progress = np.array([d0 - target_field.distance(p[-1, :2].tolist()) for p in poses.numpy()])
@@ -211,12 +211,13 @@ def ranking_summary(states: list[dict], k: int, n_boot: int = 1000, seed: int = 
 
 def rankings(policy, logs: list[Path], specs: dict, sim_cfg, goal: str, ev, spacing_m: float) -> dict:
     """Candidate rankings at `ev.diag_states` sampled steps of one goal setting's Social-WM logs."""
+    from socialwm.eval.episodes import eval_sim_config
     from socialwm.eval.topomap import TopologicalMemory, render_goal_image, render_node_images
     from socialwm.sim.env import SocialNavEnv
     from socialwm.sim.geodesic import distance_field, get_grid
     from socialwm.sim.scene import scene_from_id
 
-    env = SocialNavEnv(dataclasses.replace(sim_cfg, family="home", split="test"), mode="eval", render_obs=True)
+    env = SocialNavEnv(eval_sim_config(sim_cfg, "home"), mode="eval", render_obs=True)
     states, deviation = [], 0.0
     rng = torch.Generator().manual_seed(int(ev.seed))
     for path, steps in sample_states(logs, ev.diag_states, ev.seed).items():
