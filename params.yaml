@@ -187,7 +187,7 @@ eval:                      # stages 05 / 06: closed loop, no keep-out gate (docs
   diag_spaces: [encoder, planner]  # frozen encoder tokens | the planner's latents (world-model projector)
   diag_states: 8                   # logged planning steps per image goal whose K candidates are ranked (0 = none)
   diag_batch: 64                   # views per encoder batch
-  diag_bootstrap: 1000             # resamples of the diagnostics' intervals
+  diag_bootstrap: 1000             # resamples of the landscape's and rankings' intervals (SR rates: metrics.json's)
 
 ablations:                 # stage 07 (paper sections 4.4-4.8); rows reuse stage 05 / 06 logs where the run is identical
   run: [goals, planners, realizable_id, latent]

@@ -36,7 +36,8 @@ class EvalConfig:
     the node's yaw + each of `diag_yaws_deg`; diag_costs: the costs scored (socialwm.eval.landscape.COSTS);
     diag_spaces: the latent spaces ('encoder' tokens, 'planner' latents after the projector);
     diag_states: logged planning steps per image goal whose K candidates are ranked three ways (0 =
-    none); diag_batch: views per encoder batch; diag_bootstrap: resamples of every diagnostic interval.
+    none); diag_batch: views per encoder batch; diag_bootstrap: resamples of the landscape's and the
+    rankings' intervals (the SR rates use metrics.json's resampling).
     """
 
     episodes: int = field(default=100, metadata={"min": 1, "max": 100000})

@@ -262,8 +262,8 @@ def run(setup, goals, tau: float | None, log=None) -> dict:
                  "ranking": {}, "history": "replayed", "ranking_scene": "static (no pedestrians)"}
     dirs = {goal: setup.artifacts / "eval" / goal / "social_wm" for goal in goals}
     for goal, d in dirs.items():
-        out["approach"][goal] = {"social_wm": approach(d, th, ev.subgoal_spacing_m, ev.diag_radii_m,
-                                                       ev.diag_bootstrap, ev.seed)}
+        # the intervals of metrics.json: `aggregate`'s resampling (1000, seed 0), shared with SR
+        out["approach"][goal] = {"social_wm": approach(d, th, ev.subgoal_spacing_m, ev.diag_radii_m)}
     if not (ev.diag_states or ev.diag_landscape_episodes):
         return out
     policy = build_social_wm(sim, setup.encoder, planner_cfg=setup.planner, tau=tau, jpeg_quality=setup.jpeg_quality,
