@@ -296,6 +296,7 @@ report:                    # stage 08: reports/<profile>/README.md
 profiles:
   test:
     sim:
+      appearance: distinct   # as the default profile, so that `make test` runs it
       n_scenes: 4
       camera: {width: 48, height: 48}
       episode: {max_steps: 80}
@@ -327,6 +328,11 @@ profiles:
                       goal_candidates: 6, cv_folds: 2, bootstrap: 50, dinov2_image_size: 28, progress: false}
     report: {videos: 1, video_max_frames: 12, video_size_px: 160, figure_dpi: 50, qualitative_examples: 1}
   default:   # scaled down for 2 CPU cores and a 25-minute training budget
+    # homes that look different room by room, as Social-HM3D's scanned homes do: with the uniform look
+    # (one wall colour per corridor side, one floor) 10% of the route nodes' nearest-view argmin lies
+    # 0.5-4 m away (another room that looks the same); distinct: every argmin within 0.2 m
+    # (the goal-cost landscape of stage 06, docs/metrics.md)
+    sim: {appearance: distinct}
     encoder: {runtime: openvino}   # ~3x torch eager's images/s on 2 cores, equal within fp32 tolerance (docs/benchmarks.md)
     world_model: {tokens: 16, dim: 64, layers: 3, heads: 4, history_len: 4, horizon_len: 4}
     # lambda_id_imagined > 0 (not in the paper): the ID head also learns on imagined transitions, which the planner scores
