@@ -346,10 +346,13 @@ profiles:
     # tau: the highest threshold that rejects 90% of the blocked validation chunks (Youden's point rejects 79%)
     planner: {proposal_temperature: 2.0, safety_metric: xy_whitened, position_distance: geodesic,
               tau_rule: blocked_recall, tau_blocked_recall: 0.9}
-    # image goals on the first 40 episodes: most of them run to the 500-step limit (~5 min per goal on 2 cores)
+    # image goals on all 100 home test episodes
     # 16 episodes per worker in lockstep: 1.7x the per-episode runner's episode-steps/s at this model size
     # (8: 1.6x; the encoder and the world model are compute-bound on a CPU core, docs/benchmarks.md)
-    eval: {transfer_episodes: 50, image_episodes: 40, batch_episodes: 16}
+    # image-goal diagnostics: the cost landscape around the goal and 3 route nodes of 5 test routes on a
+    # 0.2 m grid, and the three-way candidate ranking at 100 logged planning steps per image goal
+    eval: {transfer_episodes: 50, image_episodes: 0, batch_episodes: 16, diag_landscape_episodes: 5,
+           diag_landscape_nodes: 3, diag_step_m: 0.2, diag_states: 100}
     # 10 episodes per closed-loop ablation row (the first 10 of the image goals'); CEM at 16 / 2 / 4 is ~3x the
     # CVAE's planning cost here (LeWM's 300 / 30 / 30 would take ~1 min per step on 2 cores)
     ablations: {episodes: 10, cem: {samples: 16, iterations: 2, elites: 4}}
@@ -362,6 +365,7 @@ profiles:
                       val_windows: 512, probe_train_pairs: 2000, cv_folds: 4, dinov2_image_size: 112}
   paper:
     sim:
+      appearance: distinct   # Social-HM3D's homes look different room by room
       camera: {width: 224, height: 224}
     collect:
       train_episodes: 11676
