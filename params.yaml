@@ -164,6 +164,7 @@ planner:                   # propose-imagine-evaluate-select (paper section 3.6)
   proposal_include_mean: true # candidate 0 = the prior's mode
   jpeg_roundtrip: true     # observations pass the collection's JPEG codec, as the cached frames did
   position_distance: euclidean # position goals' cost: euclidean (paper eq. 9) | geodesic (on the scene map, as A* plans)
+  image_cost: cosine_max   # image goals' cost: cosine_max (paper eq. 10) | cosine_last | cosine_token_max | mse_last
   num_threads: 1           # torch threads per evaluation worker
   device: cpu
 

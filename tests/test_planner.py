@@ -147,6 +147,30 @@ def test_image_cost_prefers_the_candidate_whose_future_looks_like_the_goal():
     assert int(torch.argmin(image_cost(z_future, goal))) == 1
 
 
+@pytest.mark.parametrize("kind", ["cosine_max", "cosine_last", "cosine_token_max", "mse_last"])
+def test_every_image_cost_ranks_the_chunk_that_ends_at_the_goal_first(kind):
+    g = torch.Generator().manual_seed(0)
+    m, d = 4, 32
+    goal = torch.randn(m, d, generator=g)
+    far = torch.randn(H, m, d, generator=g)
+    arrives = torch.cat([torch.randn(H - 1, m, d, generator=g), goal[None] + 0.01 * torch.randn(1, m, d, generator=g)])
+    cost = image_cost(torch.stack([far, arrives, far + 0.1]), goal, kind)
+    assert cost.shape == (3,) and int(torch.argmin(cost)) == 1
+
+
+def test_cosine_last_ignores_a_pass_by_that_cosine_max_rewards():
+    g = torch.Generator().manual_seed(0)
+    m, d = 4, 32
+    goal = torch.randn(m, d, generator=g)
+    passes = torch.cat([goal[None], torch.randn(H - 1, m, d, generator=g)])   # at the goal first, then away
+    ends = torch.cat([torch.randn(H - 1, m, d, generator=g), goal[None] + 0.5 * torch.randn(1, m, d, generator=g)])
+    z = torch.stack([passes, ends])
+    assert int(torch.argmin(image_cost(z, goal, "cosine_max"))) == 0
+    assert int(torch.argmin(image_cost(z, goal, "cosine_last"))) == 1
+    with pytest.raises(ValueError, match="image cost"):
+        image_cost(z, goal, "lpips")
+
+
 def test_choose_rejects_unknown_fallback():
     with pytest.raises(ValueError, match="fallback"):
         choose(torch.tensor([1.0]), torch.tensor([0.0]), 0.5, fallback="panic")

@@ -159,12 +159,12 @@ def rank_state(policy, frames: list, actions: np.ndarray, t: int, pose, z_goal: 
         a_pad = torch.tensor(np.concatenate([pad, a]), dtype=dt, device=dev)
         chunks = policy.proposer.propose_batch([rng], z_hist[-1:], a_pad[None], policy.k, None)[0].to(dt)
         z_future = imagine_candidates(policy.wm, z_hist[None], a_ctx[None], chunks[None])[0]  # (K, H, M, D)
-        imagined = image_cost(z_future, z_goal).double().cpu().numpy()
+        imagined = image_cost(z_future, z_goal, policy.image_cost_kind).double().cpu().numpy()
         poses = integrate_chunk(chunks.double().cpu(), torch.as_tensor(np.asarray(pose, np.float64)))[:, 1:]
         k, h = poses.shape[:2]
         views = landscape.render_views(poses.reshape(-1, 3).numpy(), scene, cam_cfg, scene.family)
         z_true = policy.encode_images(views).view(k, h, *z_goal.shape)
-        rendered = image_cost(z_true, z_goal).double().cpu().numpy()
+        rendered = image_cost(z_true, z_goal, policy.image_cost_kind).double().cpu().numpy()
         c_safe = safety_cost(policy.wm, z_hist[-1], chunks, z_future, policy.safety_metric)
         cost = torch.as_tensor(imagined, dtype=c_safe.dtype, device=c_safe.device)
         index, admissible = choose(c_safe, cost, policy.tau, policy.fallback)

@@ -9,11 +9,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Optional
 
-from socialwm.eval.goals import POSITION_GOALS
+from socialwm.eval.goals import IMAGE_GOALS, POSITION_GOALS
 from socialwm.schema import check_bounds
 
 TAU_RULES = ("youden", "free_quantile", "blocked_recall")
 POSITION_DISTANCES = ("euclidean", "geodesic")
+IMAGE_COSTS = ("cosine_max", "cosine_last", "cosine_token_max", "mse_last")   # socialwm.planner.select.image_cost
 
 
 @dataclass(frozen=True)
@@ -40,6 +41,9 @@ class PlannerConfig:
     position_distance: the distance inside the position goals' cost (eq. 9): 'euclidean' (the
     paper's ||x - p_g||) or 'geodesic' (shortest-path distance on the scene's occupancy map, the
     map A* and ORCA plan on; it knows walls, not humans).
+    image_cost: the image goals' cost of a chunk's imagined latents (`socialwm.planner.select.image_cost`):
+    'cosine_max' (the paper's eq. 10: minus the best cosine over the chunk's steps), 'cosine_last',
+    'cosine_token_max' (mean per-token cosine) or 'mse_last' (DINO-WM / LeWM).
 
     A field whose metadata names `goals` only affects those goal settings: it is left out of the
     identity of the other settings' evaluation runs (`socialwm.eval.runner.run_hash`).
@@ -58,6 +62,7 @@ class PlannerConfig:
     jpeg_roundtrip: bool = True
     position_distance: str = field(default="euclidean", metadata={"choices": list(POSITION_DISTANCES),
                                                                   "goals": POSITION_GOALS})
+    image_cost: str = field(default="cosine_max", metadata={"choices": list(IMAGE_COSTS), "goals": IMAGE_GOALS})
     num_threads: int = field(default=1, metadata={"min": 0, "max": 256})
     device: str = field(default="cpu", metadata={"choices": ["auto", "cpu", "cuda"]})
 

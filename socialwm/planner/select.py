@@ -8,6 +8,7 @@ import torch
 import torch.nn.functional as F
 
 from socialwm.kinematics import integrate_chunk
+from socialwm.planner.config import IMAGE_COSTS
 
 
 def position_cost(pose, chunks: torch.Tensor, goal_xy, field=None) -> torch.Tensor:
@@ -25,12 +26,24 @@ def position_cost(pose, chunks: torch.Tensor, goal_xy, field=None) -> torch.Tens
     return dist.reshape(xy.shape[:-1]).min(dim=1).values
 
 
-def image_cost(z_future: torch.Tensor, z_goal: torch.Tensor) -> torch.Tensor:
-    """(K,): minus the max over the chunk's imagined latents (K, H, M, D) of the cosine similarity
-    to the goal latent (M, D), both flattened over tokens (eq. 10)."""
+def image_cost(z_future: torch.Tensor, z_goal: torch.Tensor, kind: str = "cosine_max") -> torch.Tensor:
+    """(K,): the image goals' cost of K chunks' imagined latents (K, H, M, D) against the goal latent (M, D).
+
+    kind (`IMAGE_COSTS`): 'cosine_max', the paper's eq. 10: minus the max over the chunk's steps of the
+    cosine similarity, both latents flattened over tokens; 'cosine_last': the same at the chunk's last
+    step only; 'cosine_token_max': minus the max over steps of the mean per-token cosine; 'mse_last':
+    the mean squared difference at the last step (DINO-WM's and LeWM's goal cost)."""
+    if kind not in IMAGE_COSTS:
+        raise ValueError(f"image cost must be one of {', '.join(IMAGE_COSTS)}, got {kind!r}")
     k, h = z_future.shape[:2]
-    sim = F.cosine_similarity(z_future.reshape(k, h, -1), z_goal.reshape(1, 1, -1), dim=-1)
-    return -sim.max(dim=1).values
+    if kind == "mse_last":
+        return (z_future[:, -1] - z_goal[None]).pow(2).flatten(1).mean(dim=1)
+    if kind == "cosine_token_max":
+        sim = F.cosine_similarity(z_future, z_goal[None, None].expand_as(z_future), dim=-1).mean(dim=-1)
+    else:
+        sim = F.cosine_similarity(z_future.reshape(k, h, -1), z_goal.reshape(1, 1, -1), dim=-1)
+    return -(sim[:, -1] if kind == "cosine_last" else sim.max(dim=1).values)
+
 
 
 SAFETY_METRICS = ("xy", "xy_whitened")

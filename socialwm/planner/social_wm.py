@@ -101,11 +101,12 @@ class SocialWMPolicy:
 
     def __init__(self, wm, encoder, proposer, candidates: int, tau: float | None, fallback: str = "wait",
                  jpeg_quality: int | None = 95, name: str = "social_wm", safety_metric: str = "xy",
-                 position_distance: str = "euclidean"):
+                 position_distance: str = "euclidean", image_cost_kind: str = "cosine_max"):
         if position_distance not in ("euclidean", "geodesic"):
             raise ValueError(f"position_distance must be 'euclidean' or 'geodesic', got {position_distance!r}")
         self.wm, self.encoder, self.proposer = wm.eval(), encoder, proposer
         self.safety_metric, self.position_distance = safety_metric, position_distance
+        self.image_cost_kind = image_cost_kind
         self.k, self.tau, self.fallback, self.name = candidates, tau, fallback, name
         self.jpeg_quality = jpeg_quality
         self.history_len = wm.cfg.history_len
@@ -155,7 +156,7 @@ class SocialWMPolicy:
         if goal.target == "position":
             return position_cost(pose, chunks, target_xy, self._field(state, node, target_xy)), node
         z_goal = state.z_nodes[node] if goal.subgoals else state.z_goal_final
-        return image_cost(z_future, z_goal), node
+        return image_cost(z_future, z_goal, self.image_cost_kind), node
 
     def _field(self, state: EpisodeState, key: int, target_xy):
         """The geodesic distance field to a position target (None for the Euclidean cost)."""
@@ -257,4 +258,5 @@ def build_social_wm(sim_cfg, encoder_cfg, wm_path: str, cvae_path: str, planner_
     encoder = make_encoder(dataclasses.replace(encoder_cfg, device=device))
     return SocialWMPolicy(wm, encoder, chunks, planner_cfg.candidates, tau if safety else None, planner_cfg.fallback,
                           jpeg_quality if planner_cfg.jpeg_roundtrip else None, name=name,
-                          safety_metric=planner_cfg.safety_metric, position_distance=planner_cfg.position_distance)
+                          safety_metric=planner_cfg.safety_metric, position_distance=planner_cfg.position_distance,
+                          image_cost_kind=planner_cfg.image_cost)
