@@ -32,17 +32,19 @@ COLLECT   := $(A)/collect/stats.json
 ENCODE    := $(A)/encode_cache/manifest.json
 TRAIN_WM  := $(A)/train_wm/diagnostic.json
 TRAIN_CVAE := $(A)/train_cvae/summary.json
+TRAIN_RL  := $(A)/train_rl/summary.json
 EVAL_POS  := $(A)/eval_position/summary.json
 EVAL_IMG  := $(A)/eval_image/summary.json
 ABLATE    := $(A)/ablations/summary.json
 REPORT    := $(A)/report/summary.json
-EVAL_SRC  := $(wildcard socialwm/eval/*.py) $(wildcard socialwm/planner/*.py) socialwm/baselines/astar.py \
+RL_SRC    := $(wildcard socialwm/rl/*.py)
+EVAL_SRC  := $(wildcard socialwm/eval/*.py) $(RL_SRC) $(wildcard socialwm/planner/*.py) socialwm/baselines/astar.py \
              socialwm/baselines/orca.py socialwm/baselines/route_follower.py socialwm/metrics.py \
              socialwm/report/eval.py $(REPORT_CORE) \
              $(wildcard socialwm/cvae/*.py) socialwm/checkpoints.py $(wildcard socialwm/encoders/*.py) socialwm/wm/model.py \
              socialwm/kinematics.py
 
-ABL_SRC   := stages/07_ablations.py socialwm/ablations.py socialwm/report/ablations.py $(wildcard socialwm/diffusion/*.py) \
+ABL_SRC   := stages/08_ablations.py socialwm/ablations.py socialwm/report/ablations.py $(wildcard socialwm/diffusion/*.py) \
              $(wildcard socialwm/latent/*.py) socialwm/collect.py socialwm/encode_cache.py socialwm/wm/data.py \
              socialwm/wm/sigreg.py $(EVAL_SRC) $(SIM_SRC)
 
@@ -51,7 +53,7 @@ GOALS     := final_image image_subgoal final_position position_subgoal
 ABLATIONS := goals planners realizable_id latent
 
 .PHONY: all test test-unit test-chain bench clean distclean venv help stamps collect encode_cache train_wm \
-        train_cvae eval_position eval_image eval ablations ablation report bench-planner FORCE
+        train_cvae train_rl eval_position eval_image eval ablations ablation report bench-planner FORCE
 .DEFAULT_GOAL := help
 
 help:
@@ -60,9 +62,9 @@ help:
 	@echo "make bench                               benchmarks -> reports/\$$PROFILE/bench.md"
 	@echo "make lint                                ruff (the rules in ruff.toml)"
 	@echo "make bench-planner                       planning-step latency only -> reports/\$$PROFILE/bench_planner.md"
-	@echo "make collect | encode_cache | train_wm | train_cvae | eval_position | eval_image"
+	@echo "make collect | encode_cache | train_wm | train_cvae | train_rl | eval_position | eval_image"
 	@echo "                                         one stage and its inputs"
-	@echo "make ablations | report                  stage 07 (all ablations) | stage 08 (reports/\$$PROFILE/README.md)"
+	@echo "make ablations | report                  stage 08 (all ablations) | stage 09 (reports/\$$PROFILE/README.md)"
 	@echo "make eval GOAL=<$(GOALS)>"
 	@echo "                                         (re)evaluate one goal setting"
 	@echo "make ablation NAME=<$(ABLATIONS)>"
@@ -70,7 +72,7 @@ help:
 	@echo "make clean                               remove artifacts/\$$PROFILE"
 
 # the stages in order: socialwm/sections.py STAGE_SECTIONS (tests/test_pipeline.py checks this file against it)
-all: collect encode_cache train_wm train_cvae eval_position eval_image ablations report
+all: collect encode_cache train_wm train_cvae train_rl eval_position eval_image ablations report
 
 # ---- environment -------------------------------------------------------------------------
 $(VENV_OK): requirements.txt
@@ -106,32 +108,38 @@ $(TRAIN_CVAE): stages/04_train_cvae.py $(wildcard socialwm/cvae/*.py) socialwm/c
 	$(PY) stages/04_train_cvae.py $(STAGE_ARGS)
 train_cvae: $(TRAIN_CVAE)
 
-$(EVAL_POS): stages/05_eval_position.py $(EVAL_SRC) $(SIM_SRC) $(CORE) $(ST)/eval_position.params.json \
-             $(TRAIN_CVAE) | $(VENV_OK)
-	$(PY) stages/05_eval_position.py $(STAGE_ARGS)
+# the learned baselines train on the simulator: params and code only, no earlier artifact
+$(TRAIN_RL): stages/05_train_rl.py $(RL_SRC) socialwm/report/rl.py socialwm/report/eval.py $(SIM_SRC) $(REPORT_CORE) \
+             $(CORE) $(ST)/train_rl.params.json | $(VENV_OK)
+	$(PY) stages/05_train_rl.py $(STAGE_ARGS)
+train_rl: $(TRAIN_RL)
+
+$(EVAL_POS): stages/06_eval_position.py $(EVAL_SRC) $(SIM_SRC) $(CORE) $(ST)/eval_position.params.json \
+             $(TRAIN_CVAE) $(TRAIN_RL) | $(VENV_OK)
+	$(PY) stages/06_eval_position.py $(STAGE_ARGS)
 eval_position: $(EVAL_POS)
 
-$(EVAL_IMG): stages/06_eval_image.py $(EVAL_SRC) $(SIM_SRC) $(CORE) $(ST)/eval_image.params.json \
+$(EVAL_IMG): stages/07_eval_image.py $(EVAL_SRC) $(SIM_SRC) $(CORE) $(ST)/eval_image.params.json \
              $(TRAIN_CVAE) | $(VENV_OK)
-	$(PY) stages/06_eval_image.py $(STAGE_ARGS)
+	$(PY) stages/07_eval_image.py $(STAGE_ARGS)
 eval_image: $(EVAL_IMG)
 
 # make eval GOAL=<goal>: (re)run the stage of one goal setting for that goal only; episodes whose logs
 # are current are kept, so this replays only what changed.
-EVAL_STAGE_final_image      := 06_eval_image
-EVAL_STAGE_image_subgoal    := 06_eval_image
-EVAL_STAGE_final_position   := 05_eval_position
-EVAL_STAGE_position_subgoal := 05_eval_position
+EVAL_STAGE_final_image      := 07_eval_image
+EVAL_STAGE_image_subgoal    := 07_eval_image
+EVAL_STAGE_final_position   := 06_eval_position
+EVAL_STAGE_position_subgoal := 06_eval_position
 ifneq ($(filter eval,$(MAKECMDGOALS)),)
 ifeq ($(filter $(GOAL),$(GOALS)),)
 $(error GOAL must be one of: $(GOALS) (got '$(GOAL)'); e.g. make eval GOAL=image_subgoal)
 endif
 endif
-eval: $(TRAIN_CVAE)
+eval: $(TRAIN_CVAE) $(TRAIN_RL)
 	$(PY) stages/$(EVAL_STAGE_$(GOAL)).py $(STAGE_ARGS) --goal $(GOAL)
 
 $(ABLATE): $(ABL_SRC) $(CORE) $(ST)/ablations.params.json $(EVAL_POS) $(EVAL_IMG) | $(VENV_OK)
-	$(PY) stages/07_ablations.py $(STAGE_ARGS)
+	$(PY) stages/08_ablations.py $(STAGE_ARGS)
 ablations: $(ABLATE)
 
 ifneq ($(filter ablation,$(MAKECMDGOALS)),)
@@ -140,13 +148,13 @@ $(error NAME must be one of: $(ABLATIONS) (got '$(NAME)'); e.g. make ablation NA
 endif
 endif
 ablation: $(EVAL_POS) $(EVAL_IMG)
-	$(PY) stages/07_ablations.py $(STAGE_ARGS) --only $(NAME)
+	$(PY) stages/08_ablations.py $(STAGE_ARGS) --only $(NAME)
 
-$(REPORT): stages/08_report.py $(wildcard socialwm/report/*.py) $(REPORT_CORE) $(CORE) $(ST)/report.params.json \
+$(REPORT): stages/09_report.py $(wildcard socialwm/report/*.py) $(REPORT_CORE) $(CORE) $(ST)/report.params.json \
            socialwm/eval/goals.py \
            socialwm/kinematics.py $(wildcard socialwm/wm/*.py) socialwm/sim/scene.py socialwm/sim/floorplan.py \
-           $(EVAL_POS) $(EVAL_IMG) $(ABLATE) | $(VENV_OK)
-	$(PY) stages/08_report.py $(STAGE_ARGS)
+           $(TRAIN_RL) $(EVAL_POS) $(EVAL_IMG) $(ABLATE) | $(VENV_OK)
+	$(PY) stages/09_report.py $(STAGE_ARGS)
 report: $(REPORT)
 
 # ---- tests and benchmarks -----------------------------------------------------------------

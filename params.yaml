@@ -149,6 +149,52 @@ train_cvae:                # stage 04: trained on the frozen social_wm latents
   max_train_minutes: 0.0   # 0 = no cap
   progress: true
 
+rl:                        # the learned baselines (docs/method.md "Learned baselines"); base = the released methods'
+  depth_rays: 64           # one horizontal row of the depth camera over sim.camera.hfov_deg (our 2.5D world's depth image)
+  depth_max_m: 10.0        # clipped and normalised to [0, 1], as the released 0-10 m depth
+  frame_stack: 4           # scans stacked (1 s of motion) in place of the released 2-layer LSTM
+  hidden: 512              # core width (the released LSTM's)
+  layers: 2                # fully connected core layers
+  rollout_steps: 128       # PPO steps per env per update
+  epochs: 2
+  minibatches: 2           # NavThinker's release: 8
+  lr: 0.00025
+  clip: 0.2
+  entropy_coef: 0.01
+  value_coef: 0.5
+  max_grad_norm: 0.2
+  gamma: 0.99
+  gae_lambda: 0.95
+  aux_weight: 0.1          # Falcon's auxiliary heads (training only)
+  aux_humans: 6            # humans the count / position heads cover (0..6)
+  aux_future_points: 4     # next path points per human
+  dyn_deter: 200           # NavThinker's dynamics model: GRU state
+  dyn_stoch: 32            # Gaussian latent (the release: 30 x 32 discrete)
+  dyn_buffer: 20000        # replay transitions
+  dyn_warmup: 5000         # before its first update
+  dyn_batches: 15          # batches per PPO update
+  dyn_batch: 16            # sequences per batch
+  dyn_seq: 50              # steps per sequence
+  dyn_lr: 0.0003
+  dyn_depth_weight: 0.05
+  dyn_humans_weight: 1.0
+  dyn_reward_weight: 1.0
+  dyn_kl_weight: 0.1
+  dyn_free_nats: 1.0
+  deterministic: false     # evaluation samples its actions (seeded per episode), as habitat-baselines does
+
+train_rl:                  # stage 05: trains the rows on the simulator (no earlier artifact)
+  rows: [ppo_pointnav, falcon, navthinker]
+  total_steps: 15000000    # env steps per row (the released runs: about 15M)
+  envs: 8                  # in-process envs per row, stepped in lockstep
+  scenes: 0                # home training scenes 0..N-1 (0 = collect.train_scenes, stage 01's pool)
+  seed: 0
+  workers: 0               # rows trained at once, one process each (0 = all rows)
+  num_threads: 1           # torch threads per row process: the loop is bound by the env's Python
+  max_train_minutes: 0.0   # wall-clock cap per row (0 = none); a capped row is kept, marked time-capped
+  checkpoint_every: 20     # updates between resumable checkpoints
+  progress: 10             # a log line every N updates (0 = none)
+
 planner:                   # propose-imagine-evaluate-select (paper section 3.6)
   candidates: 8            # K chunks per step (H = world_model.horizon_len)
   tau: null                # admissibility threshold on c_safe; null = calibrated on validation chunks
@@ -165,11 +211,11 @@ planner:                   # propose-imagine-evaluate-select (paper section 3.6)
   num_threads: 1           # torch threads per evaluation worker
   device: cpu
 
-eval:                      # stages 05 / 06: closed loop, no keep-out gate (docs/metrics.md)
+eval:                      # stages 06 / 07: closed loop, no keep-out gate (docs/metrics.md)
   episodes: 100            # fixed home test episodes (the stage-01 calibration's episodes)
   transfer_episodes: 100   # zero-shot transfer family, final_position (0 = skip)
   image_episodes: 0        # image goals (final_image, image_subgoal) on the first N home episodes (0 = all)
-  methods: [social_wm, astar, orca]
+  methods: [social_wm, astar, orca, ppo_pointnav, falcon, navthinker]
   subgoal_spacing_m: 1.0   # topological-memory node spacing along the reference route
   seed: 0
   workers: 0               # 0 = one process per CPU core
@@ -177,7 +223,7 @@ eval:                      # stages 05 / 06: closed loop, no keep-out gate (docs
   plot_episodes: 4
   progress: true
 
-ablations:                 # stage 07 (paper sections 4.4-4.8); rows reuse stage 05 / 06 logs where the run is identical
+ablations:                 # stage 08 (paper sections 4.4-4.8); rows reuse stage 06 / 07 logs where the run is identical
   run: [goals, planners, realizable_id, latent]
   goal: image_subgoal      # goal setting of the planners and realizable_id ablations (the paper's)
   episodes: 0              # the first N of the goal's home test episodes (0 = all the main evaluation plays)
@@ -204,7 +250,7 @@ diffusion:                 # Diffusion Policy proposer (planners ablation): 1-D 
   inference_steps: 10      # deterministic DDIM steps at planning time
   clip_sample: true
 
-train_diffusion:           # trained in stage 07 on the frozen social_wm latents, the CVAE's contexts
+train_diffusion:           # trained in stage 08 on the frozen social_wm latents, the CVAE's contexts
   epochs: 20
   windows_per_epoch: 0
   batch_size: 256
@@ -270,7 +316,7 @@ latent_ablation:           # latent-representation ablation: LeWM trained from p
   device: auto
   progress: true
 
-report:                    # stage 08: reports/<profile>/README.md
+report:                    # stage 09: reports/<profile>/README.md
   videos: 3                # episode GIFs (top-down)
   video_fps: 8
   video_max_frames: 120
@@ -302,6 +348,9 @@ profiles:
     train_wm: {pretrain_epochs: 2, joint_epochs: 2, batch_size: 16, lr: 0.001, sigreg_projections: 32, val_windows: 200, diag_bootstrap: 20, progress: false}
     cvae: {latent_dim: 4, hidden: 32, layers: 1}
     train_cvae: {epochs: 2, batch_size: 32, val_windows: 100, eval_k: 4, progress: false}
+    rl: {hidden: 32, rollout_steps: 32, dyn_deter: 16, dyn_stoch: 4, dyn_buffer: 400, dyn_warmup: 128, dyn_batches: 1,
+         dyn_batch: 4, dyn_seq: 8}
+    train_rl: {total_steps: 1024, envs: 4, scenes: 2, checkpoint_every: 4, progress: 0}
     planner: {candidates: 4, calibration_chunks: 200}
     eval: {episodes: 3, transfer_episodes: 2, image_episodes: 2, workers: 2, plot_episodes: 2, progress: false}
     ablations: {cem: {samples: 8, iterations: 2, elites: 2}}

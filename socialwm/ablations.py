@@ -1,8 +1,8 @@
-"""Stage 07: the paper's four ablations (sections 4.4-4.8), on the main evaluation's test episodes.
+"""Stage 08: the paper's four ablations (sections 4.4-4.8), on the main evaluation's test episodes.
 
-- ``goals`` (Table "goal settings"): the four goal settings of stages 05 / 06, read, not rerun.
+- ``goals`` (Table "goal settings"): the four goal settings of stages 06 / 07, read, not rerun.
 - ``planners`` (Table "planners", image subgoal): the same world model, safety evaluation and goal
-  cost with three proposers: MPC (LeWM-style CEM in latent space), CVAE (the default; stage 06's
+  cost with three proposers: MPC (LeWM-style CEM in latent space), CVAE (the default; stage 07's
   episode logs are reused where the run is identical) and Diffusion Policy (trained here).
 - ``realizable_id`` (Table "realizable-action learning", image subgoal, MPC planner as the paper):
   Latent WM (no ID loss, no safety evaluation), + Realizable ID (ID loss, no safety evaluation),
@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING
 from socialwm import io
 from socialwm.config import to_dict
 from socialwm.errors import ArtifactError
-from socialwm.eval.config import ABLATIONS, AblationsConfig  # noqa: F401  (ABLATIONS: stage 07 reads it here)
+from socialwm.eval.config import ABLATIONS, AblationsConfig  # noqa: F401  (ABLATIONS: stage 08 reads it here)
 from socialwm.eval.goals import SETTINGS
 
 if TYPE_CHECKING:
@@ -43,7 +43,7 @@ def slug(row: str) -> str:
 
 # ---- rows ------------------------------------------------------------------------------------
 def goals_rows(artifacts: Path) -> tuple[dict, dict]:
-    """The four goal settings' Social-WM metrics of stages 05 / 06, read from artifacts/<p>/eval/."""
+    """The four goal settings' Social-WM metrics of stages 06 / 07, read from artifacts/<p>/eval/."""
     rows, episodes = {}, {}
     for goal in SETTINGS:
         path = Path(artifacts) / "eval" / goal.name / "social_wm" / "metrics.json"
@@ -55,7 +55,7 @@ def goals_rows(artifacts: Path) -> tuple[dict, dict]:
     counts = sorted({n for ns in episodes.values() for n in ns}, reverse=True)
     n_episodes = counts[0] if len(counts) == 1 else \
         " / ".join(f"{'-'.join(map(str, sorted(ns, reverse=True)))} ({kind} goals)" for kind, ns in episodes.items())
-    meta = {"goal": "all four", "episodes": n_episodes, "settings": {"source": "stages 05 and 06 (not rerun)"},
+    meta = {"goal": "all four", "episodes": n_episodes, "settings": {"source": "stages 06 and 07 (not rerun)"},
             "notes": ["Social-WM with the same world model, CVAE proposer and safety evaluation in every row."]}
     return rows, meta
 
@@ -99,7 +99,7 @@ def planner_specs(setup: EvalSetup, cfg: AblationsConfig, tau: float, out_dir: P
     from socialwm.eval.experiment import method_specs
 
     return {"MPC": _social_wm_spec(setup, "mpc", tau, proposer="cem", cem_cfg=cfg.cem),
-            "CVAE": method_specs(setup, ["social_wm"], tau)[0],          # stage 06's run: its logs are reused
+            "CVAE": method_specs(setup, ["social_wm"], tau)[0],          # stage 07's run: its logs are reused
             "Diffusion Policy": _social_wm_spec(setup, "diffusion_policy", tau, proposer="diffusion",
                                                 diffusion_path=diffusion_checkpoint(setup, out_dir, *diffusion))}
 
@@ -123,7 +123,7 @@ def closed_loop_rows(name: str, cfg: AblationsConfig, setup: EvalSetup, tau: flo
         realizable_id_specs(setup, cfg, tau)
     episodes = episodes_for(setup, "home", cfg.goal)       # the main evaluation's episodes of that goal
     episodes = episodes[:cfg.episodes] if cfg.episodes else episodes
-    # identical runs elsewhere (stage 06, the other closed-loop ablation) are copied, not replayed
+    # identical runs elsewhere (stage 07, the other closed-loop ablation) are copied, not replayed
     reuse = [setup.artifacts / "eval" / cfg.goal / "social_wm"] + \
             [Path(out_dir) / other / "mpc" for other in CLOSED_LOOP if other != name]
     rows = {}
@@ -140,7 +140,7 @@ def closed_loop_rows(name: str, cfg: AblationsConfig, setup: EvalSetup, tau: flo
     notes = [f"The first {len(episodes)} of the fixed home test episodes, the same for every row."]
     if name == "planners":
         notes.append("Latency: median planning step on this machine (encoder included), every row measured by the "
-                     "same evaluation code; the CVAE row's logs are stage 06's where the run is identical.")
+                     "same evaluation code; the CVAE row's logs are stage 07's where the run is identical.")
         if ev.batch_episodes > 1:
             notes.append(f"{ev.batch_episodes} episodes per worker stepped in lockstep: an episode's step latency "
                          "is the lockstep step's wall time divided by its episodes (`make bench` times batch 1).")

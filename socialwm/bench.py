@@ -120,7 +120,7 @@ def encoder_runtimes_section(rows: list[dict]) -> list[str]:
 
 def planner_variants(params, artifacts_root: Path) -> dict[str, dict]:
     """The proposers to time, as the paper's planners table names them: CVAE always; MPC (CEM with
-    the `ablations.cem` settings); Diffusion Policy once stage 07 has trained it."""
+    the `ablations.cem` settings); Diffusion Policy once stage 08 has trained it."""
     variants = {"CVAE": {}, "MPC": dict(proposer="cem", cem_cfg=params["ablations"].cem)}
     diffusion = artifacts_root / "ablations" / "diffusion" / "model.pt"
     if diffusion.is_file():

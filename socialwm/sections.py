@@ -15,6 +15,7 @@ STAGE_SECTIONS: dict[str, tuple[str, ...]] = {
     "encode_cache": ("encoder", "encode_cache"),
     "train_wm": ("sim", "world_model", "train_wm"),                       # sim: the robot's action bounds
     "train_cvae": ("sim", "world_model", "cvae", "train_cvae"),
+    "train_rl": ("sim", "collect", "rl", "train_rl"),                     # collect: the training-scene pool
     "eval_position": ("sim", "collect", "encoder", "world_model", "planner", "eval"),  # collect: JPEG quality
     "eval_image": ("sim", "collect", "encoder", "world_model", "planner", "eval"),
     "ablations": ("sim", "collect", "encoder", "world_model", "planner", "eval", "ablations", "diffusion",
@@ -24,7 +25,7 @@ STAGE_SECTIONS: dict[str, tuple[str, ...]] = {
 
 
 def stage_script(name: str) -> str:
-    """'eval_image' -> 'stages/06_eval_image.py'."""
+    """'eval_image' -> 'stages/07_eval_image.py'."""
     return f"stages/{list(STAGE_SECTIONS).index(name) + 1:02d}_{name}.py"
 
 
@@ -37,6 +38,7 @@ def section_types() -> dict[str, type]:
     from socialwm.latent.config import LatentAblationConfig
     from socialwm.planner.config import PlannerConfig
     from socialwm.report.config import ReportConfig
+    from socialwm.rl.config import RLConfig, TrainRLConfig
     from socialwm.sim.config import CollectConfig, SimConfig
     from socialwm.wm.config import TrainWMConfig, WorldModelConfig
 
@@ -49,6 +51,8 @@ def section_types() -> dict[str, type]:
         "train_wm": TrainWMConfig,
         "cvae": CVAEConfig,
         "train_cvae": TrainCVAEConfig,
+        "rl": RLConfig,
+        "train_rl": TrainRLConfig,
         "planner": PlannerConfig,
         "eval": EvalConfig,
         "ablations": AblationsConfig,

@@ -85,9 +85,10 @@ def test_an_eval_setting_reruns_the_eval_stages_only(chain, tmp_path):
     params.write_text(yaml.safe_dump(raw))
     edited = make(*args, f"PARAMS={params}")
     assert edited.returncode == 0, edited.stdout[-2000:] + edited.stderr[-2000:]
-    ran = [s for s in ("01_collect", "02_encode_cache", "03_train_wm", "04_train_cvae", "05_eval_position",
-                       "06_eval_image", "07_ablations", "08_report") if f"stages/{s}.py" in edited.stdout]
-    assert ran == ["05_eval_position", "06_eval_image", "07_ablations", "08_report"], edited.stdout
+    stages = ("01_collect", "02_encode_cache", "03_train_wm", "04_train_cvae", "05_train_rl", "06_eval_position",
+              "07_eval_image", "08_ablations", "09_report")
+    ran = [s for s in stages if f"stages/{s}.py" in edited.stdout]
+    assert ran == ["06_eval_position", "07_eval_image", "08_ablations", "09_report"], edited.stdout
 
 
 def test_editing_one_section_reruns_its_stage_and_downstream_only(chain, tmp_path):

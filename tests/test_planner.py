@@ -189,7 +189,7 @@ def test_tau_calibration_separates_blocked_from_free_chunks():
 
 @pytest.mark.parametrize("tau", [None, 0.5])
 def test_tau_calibration_reads_only_the_fields_of_its_cache_key(monkeypatch, tau):
-    # stage 05 caches tau under the CALIBRATION_FIELDS of the planner config: a field calibration
+    # stage 06 caches tau under the CALIBRATION_FIELDS of the planner config: a field calibration
     # read beyond them would let a changed setting reuse a stale tau
     import dataclasses
 

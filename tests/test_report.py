@@ -1,4 +1,4 @@
-"""Stage 08's README, on the test profile's artifacts: our numbers are the artifacts' numbers, the paper's
+"""Stage 09's README, on the test profile's artifacts: our numbers are the artifacts' numbers, the paper's
 sit in their own column group, missing ablations say "not run", present ones render, and a missing
 required artifact is one clear error.
 

@@ -1,4 +1,4 @@
-"""Typed configs of the closed-loop evaluation (stages 05 / 06) and of the ablations run on it (stage 07).
+"""Typed configs of the closed-loop evaluation (stages 06 / 07) and of the ablations run on it (stage 08).
 
 Bounds live in ``field(metadata=...)`` and are validated by the params loader and ``__post_init__``.
 """
@@ -10,7 +10,8 @@ from socialwm.eval.goals import GOALS
 from socialwm.planner.config import CEMConfig
 from socialwm.schema import check_bounds
 
-METHODS = ("social_wm", "astar", "orca")
+METHODS = ("social_wm", "astar", "orca", "ppo_pointnav", "falcon", "navthinker")
+RL_METHODS = ("ppo_pointnav", "falcon", "navthinker")   # trained by stage 05 (socialwm.rl)
 ABLATIONS = ("goals", "planners", "realizable_id", "latent")
 
 
@@ -55,7 +56,7 @@ class EvalConfig:
 
 @dataclass(frozen=True)
 class AblationsConfig:
-    """Stage 07. run: which ablations (in order; `latent` needs no closed loop); goal: the goal setting
+    """Stage 08. run: which ablations (in order; `latent` needs no closed loop); goal: the goal setting
     of the planners and realizable_id ablations (the paper: image_subgoal); episodes: the first N of
     the main evaluation's home test episodes of that goal (0 = all it plays: `eval.episodes`, or
     `eval.image_episodes` for an image goal); cem: the MPC planner (LeWM's CEM)."""

@@ -1,4 +1,4 @@
-"""What stages 05, 06 and 07 share: the fixed episodes, tau, the method list and one goal setting's run.
+"""What stages 06, 07 and 08 share: the fixed episodes, tau, the method list and one goal setting's run.
 
 A stage builds one `EvalSetup` (typed configs, paths, logger), computes tau once with `planner_tau`
 and passes both down; nothing here reads params.yaml or calibrates on its own.
@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING
 
 from socialwm import io
 from socialwm.config import to_dict
+from socialwm.eval.config import RL_METHODS
 from socialwm.eval.episodes import eval_sim_config, load_or_make_episode_set
 from socialwm.eval.goals import IMAGE_GOALS
 from socialwm.eval.runner import MethodSpec, evaluate, file_digest
@@ -71,6 +72,15 @@ def checkpoints(artifacts: Path) -> dict:
     return {k: str(v) for k, v in paths.items()}
 
 
+def rl_checkpoint(artifacts: Path, row: str) -> str:
+    """artifacts/<profile>/train_rl/<row>/model.pt, or FileNotFoundError naming the stage to run."""
+    path = Path(artifacts) / "train_rl" / row / "model.pt"
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: checkpoint missing; run stage 05 (make train_rl) with '{row}' in "
+                                "train_rl.rows")
+    return str(path)
+
+
 def planner_tau(setup: EvalSetup) -> dict:
     """tau for the Social-WM planner: fixed in params, or calibrated on validation chunks (cached in
     artifacts/<p>/eval/planner_calibration.json). Returns {tau, rule, ...}."""
@@ -102,6 +112,8 @@ def method_specs(setup: EvalSetup, methods, tau: float | None) -> list[MethodSpe
             ck = checkpoints(setup.artifacts)
             specs.append(MethodSpec("social_wm", dict(encoder_cfg=setup.encoder, planner_cfg=setup.planner,
                                                        tau=tau, jpeg_quality=setup.jpeg_quality, **ck)))
+        elif name in RL_METHODS:
+            specs.append(MethodSpec(name, dict(checkpoint=rl_checkpoint(setup.artifacts, name))))
         else:
             specs.append(MethodSpec(name))
     return specs

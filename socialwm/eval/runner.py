@@ -57,6 +57,9 @@ def build_policy(method: MethodSpec, sim_cfg):
     if method.name == "orca":
         from socialwm.baselines.orca import ORCAPolicy
         return PerEpisode(ORCAPolicy(sim_cfg.robot, sim_cfg.humans, **method.kwargs))
+    if method.name in ("ppo_pointnav", "falcon", "navthinker"):
+        from socialwm.rl.eval_policy import RLPolicy
+        return RLPolicy(sim_cfg, name=method.name, **method.kwargs)
     from socialwm.planner.social_wm import build_social_wm
     return build_social_wm(sim_cfg, **method.kwargs)
 
@@ -216,7 +219,7 @@ def evaluate(method: MethodSpec, sim_cfg, episodes: list[dict], goal_setting: st
     """Play `episodes` with `method` under `goal_setting`; write logs + metrics.json; return metrics.
 
     reuse_from: other runs' output folders; an episode log there with this run's identity (the same
-    method, arguments, env and goal) is copied instead of replayed (the ablations reuse stage 06's).
+    method, arguments, env and goal) is copied instead of replayed (the ablations reuse stage 07's).
     batch_episodes: episodes each process steps in lockstep (module docstring)."""
     import queue
     import shutil

@@ -1,4 +1,4 @@
-"""The latent-representation ablation (paper table "latent representation ablation"), run by stage 07.
+"""The latent-representation ablation (paper table "latent representation ablation"), run by stage 08.
 
 `run_latent_ablation(collect_dir, cache_dir, out_dir, cfg, encoder_cfg)` trains the end-to-end
 LeWM encoders (one per readout: LeWM-CLS, LeWM-Patch), draws the probe's frame pairs and goals

@@ -147,7 +147,7 @@ def load_lewm(path, map_location="cpu") -> LeWM:
         return LeWM(cfg, p["variant"], p["action_low"], p["action_high"])
 
     model = load_checkpoint(path, build, "LeWM", map_location=map_location,
-                            missing_hint="rerun the latent ablation (stage 07)", corrupt_hint="rerun stage 07")
+                            missing_hint="rerun the latent ablation (stage 08)", corrupt_hint="rerun stage 08")
     return model.eval()
 
 

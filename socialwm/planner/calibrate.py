@@ -12,7 +12,7 @@ planner does at run time, and c_safe is computed from the imagined transitions. 
   (a safety-first operating point: Youden's J weighs a missed block and a needless rejection alike,
   where a missed block in closed loop is a collision and a needless rejection a slower chunk).
 
-The result (tau, the chunk-level AUROC of c_safe, the rejection rates at tau) is what stages 05-07
+The result (tau, the chunk-level AUROC of c_safe, the rejection rates at tau) is what stages 06-08
 write to eval/planner_calibration.json (computed once, cached by the world model and CALIBRATION_FIELDS).
 """
 from __future__ import annotations

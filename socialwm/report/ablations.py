@@ -1,4 +1,4 @@
-"""reports/<profile>/ablations.md: stage 07's four ablation tables (paper Tables "goal settings",
+"""reports/<profile>/ablations.md: stage 08's four ablation tables (paper Tables "goal settings",
 "planners", "realizable-action learning", "latent representation"), drawn by the same table code as
 the README (`socialwm.report.readme`): ours with 95% intervals, the paper's numbers right of `‖`.
 """
@@ -21,7 +21,7 @@ def write_ablations_report(report_dir, artifacts_root, differences: list[str]) -
     root = Path(artifacts_root)
     abl = load_ablations(root)
     diagnostic = read_optional(root / "train_wm" / "diagnostic.json") or {}
-    lines = ["# Ablations (stage 07)", "",
+    lines = ["# Ablations (stage 08)", "",
              "Numbers measured by this run, 95% bootstrap intervals in brackets (rates in %). Right of `‖`: the "
              "paper's published numbers (Habitat, Social-HM3D), for reference only: a different simulator, "
              "encoder and scale.", "",

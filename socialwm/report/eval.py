@@ -15,8 +15,10 @@ from socialwm.report.figures import md_table, plt, save_figure
 from socialwm.report.paper import paper_numbers
 
 RATES = ("SR", "SPL", "PSC", "H-Coll", "timeout")
-LABELS = {"social_wm": "Social-WM", "astar": "A*", "orca": "ORCA"}
-COLOURS = {"social_wm": "tab:red", "astar": "tab:blue", "orca": "tab:green"}
+LABELS = {"social_wm": "Social-WM", "astar": "A*", "orca": "ORCA", "ppo_pointnav": "PPO point-nav (ours)",
+          "falcon": "Falcon (ours)", "navthinker": "NavThinker (ours)"}
+COLOURS = {"social_wm": "tab:red", "astar": "tab:blue", "orca": "tab:green", "ppo_pointnav": "tab:purple",
+           "falcon": "tab:orange", "navthinker": "tab:brown"}
 
 
 def pct(x) -> str:

@@ -33,12 +33,12 @@ LATENT_KEYS = ("R2_x", "R2_y", "R2_yaw", "err_at_min_m", "regret_m")
 SEP = "‖"
 PER_STAGE_REPORTS = [("collect.md", "01 data collection"), ("encode_cache.md", "02 frozen-encoder cache"),
                      ("wm.md", "03 world model and residual diagnostic"), ("cvae.md", "04 CVAE proposer"),
-                     ("eval_final_position.md", "05 closed loop, final position"),
-                     ("eval_position_subgoal.md", "05 closed loop, position subgoal"),
-                     ("eval_transfer_final_position.md", "05 closed loop, zero-shot transfer"),
-                     ("eval_image_subgoal.md", "06 closed loop, image subgoal"),
-                     ("eval_final_image.md", "06 closed loop, final image"),
-                     ("ablations.md", "07 ablations"), ("bench.md", "benchmarks (`make bench`)"),
+                     ("eval_final_position.md", "06 closed loop, final position"),
+                     ("eval_position_subgoal.md", "06 closed loop, position subgoal"),
+                     ("eval_transfer_final_position.md", "06 closed loop, zero-shot transfer"),
+                     ("eval_image_subgoal.md", "07 closed loop, image subgoal"),
+                     ("eval_final_image.md", "07 closed loop, final image"),
+                     ("ablations.md", "08 ablations"), ("bench.md", "benchmarks (`make bench`)"),
                      ("bench_planner.md", "planning-latency benchmark (`make bench-planner`)")]
 EXISTING_FIGURES = [("wm_loss_curves.png", "world-model training curves (stage 03)"),
                     ("wm_roc.png", "residual ROC, observed and imagined transitions (stage 03)"),
@@ -46,8 +46,8 @@ EXISTING_FIGURES = [("wm_loss_curves.png", "world-model training curves (stage 0
                     ("cvae_loss_curves.png", "CVAE training curves (stage 04)"),
                     ("cvae_samples.png", "CVAE sampled chunks on held-out contexts (stage 04)"),
                     ("collect_frames.png", "egocentric frames of one collected episode (stage 01)"),
-                    ("eval_final_position_topdown.png", "closed-loop episodes, final position (stage 05)"),
-                    ("eval_transfer_final_position_topdown.png", "closed-loop episodes, transfer family (stage 05)")]
+                    ("eval_final_position_topdown.png", "closed-loop episodes, final position (stage 06)"),
+                    ("eval_transfer_final_position_topdown.png", "closed-loop episodes, transfer family (stage 06)")]
 
 
 # ------------------------------------------------------------------------------------------------
@@ -77,7 +77,7 @@ def read_optional(path: Path) -> dict | None:
 
 
 def load_ablations(root: Path) -> dict[str, dict | None]:
-    """{name: {"rows": ..., "meta": ...} or None when stage 07 has not written it}."""
+    """{name: {"rows": ..., "meta": ...} or None when stage 08 has not written it}."""
     out = {}
     for name in ("planners", "realizable_id", "latent", "goals"):
         rows = read_optional(root / "ablations" / f"{name}.json")
@@ -158,10 +158,10 @@ def goal_table(root: Path, abl: dict | None) -> list[str]:
     pn = paper_numbers()["goal_settings"]
     rows = []
     if abl is not None:
-        source = f"`ablations/goals.json` (stage 07; {_meta_line(abl['meta'])})"
+        source = f"`ablations/goals.json` (stage 08; {_meta_line(abl['meta'])})"
         get = lambda goal: abl["rows"].get(GOALS[goal])
     else:
-        source = "`eval/<goal>/social_wm/metrics.json` (stages 05 and 06)"
+        source = "`eval/<goal>/social_wm/metrics.json` (stages 06 and 07)"
         get = lambda goal: read_metrics(root / "eval" / goal / "social_wm" / "metrics.json", GOAL_STAGE[goal])
     for goal, name in GOALS.items():
         m = get(goal)
@@ -187,7 +187,7 @@ def _meta_notes(meta: dict) -> list[str]:
 
 
 def _not_run_line(root: Path, name: str) -> str:
-    return (f"**not run**: `{root.parent.name}/{root.name}/ablations/{name}.json` does not exist; run stage 07 "
+    return (f"**not run**: `{root.parent.name}/{root.name}/ablations/{name}.json` does not exist; run stage 08 "
             f"(`make ablations PROFILE={root.name}`) to fill our columns.")
 
 
@@ -392,7 +392,7 @@ def read_inputs(root: Path, report_dir: Path, methods: tuple[str, ...]) -> Input
     for m in methods:
         read_metrics(root / "eval" / "final_position" / m / "metrics.json", "eval_position")
     if "social_wm" not in methods:
-        raise ArtifactError("eval.methods lacks social_wm: the report needs its closed-loop runs (stage 05)")
+        raise ArtifactError("eval.methods lacks social_wm: the report needs its closed-loop runs (stage 06)")
     return Inputs(stats, manifest, diagnostic, wm_path, cvae, run, load_ablations(root),
                   read_optional(root / "eval" / "planner_calibration.json"),
                   read_optional(report_dir / "bench_planner.json"))
@@ -591,7 +591,7 @@ def readme_lines(profile: str, root: Path, report_dir: Path, inputs: Inputs, wm,
     """The README's lines, section by section, in the paper's order."""
     fig_dir, abl, eff = report_dir / "figures", inputs.ablations, paper_numbers()["efficiency"]
     lines = [f"# Social-WM, reproduced: report (profile `{profile}`)", "",
-             "Generated by stage 08 (`stages/08_report.py`) from this profile's artifacts; every number below is read "
+             "Generated by stage 09 (`stages/09_report.py`) from this profile's artifacts; every number below is read "
              "from them at run time. The paper's published numbers (from `socialwm/report/paper_numbers.yaml`) are "
              f"always in a separate column group, right of the `{SEP}` column and headed `paper:`. They were measured "
              "in Habitat 3.0 on a different scale, so compare trends, not values.", ""]

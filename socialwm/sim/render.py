@@ -477,3 +477,51 @@ def render_topdown(walls, robot_pose, humans_xy, goal_xy, route=None, trail=None
     cv2.line(img, tuple(r), tuple(tip), (10, 20, 80), 2, cv2.LINE_AA, SH)
     return img
 
+
+
+# ----------------------------------------------------------------------------------------------
+# Depth scan (no image)
+# ----------------------------------------------------------------------------------------------
+
+def ray_offsets(n_rays: int, hfov_deg: float) -> np.ndarray:
+    """(n_rays,) camera-frame lateral offsets xc of evenly spaced column-centre rays over the field of
+    view, leftmost first, as `EgoRenderer` lays its columns: ray = (forward 1, left -xc)."""
+    f = (n_rays / 2.0) / math.tan(math.radians(float(hfov_deg)) / 2.0)
+    return (np.arange(n_rays) + 0.5 - n_rays / 2.0) / f
+
+
+def depth_scan(walls, robot_pose, humans_xy, xc: np.ndarray, max_depth_m: float,
+               human_radius_m: float = 0.3) -> np.ndarray:
+    """(R,) float32 depth [m] along the optical axis of one horizontal row of rays at camera height,
+    nearest of walls (vertical segments) and human cylinders, max_depth_m where nothing is nearer.
+
+    walls are floor-to-ceiling and pedestrians taller than the camera, so in this 2.5D world this
+    row is what every row of the depth image between floor and ceiling would see; `xc` from
+    `ray_offsets`. No colour is computed: one (R, S) wall and one (R, N) cylinder intersection."""
+    x, y, yaw = float(robot_pose[0]), float(robot_pose[1]), float(robot_pose[2])
+    c, s = math.cos(yaw), math.sin(yaw)
+    dx = c + s * xc                                          # world ray direction (forward 1, left -xc)
+    dy = s - c * xc
+    best = np.full(len(xc), float(max_depth_m))
+    walls = np.asarray(walls, np.float64).reshape(-1, 2, 2)
+    if len(walls):
+        p0x, p0y = walls[:, 0, 0], walls[:, 0, 1]
+        ex, ey = walls[:, 1, 0] - p0x, walls[:, 1, 1] - p0y
+        wx, wy = p0x - x, p0y - y                             # (S,)
+        den = np.multiply.outer(dx, ey) - np.multiply.outer(dy, ex)   # cross(d, e) (R, S)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = (wx * ey - wy * ex) / den                     # depth along d (optical-axis units)
+            u = (np.multiply.outer(dy, wx) - np.multiply.outer(dx, wy)) / den  # position on the segment
+        ok = (t > 1e-6) & (u >= 0.0) & (u <= 1.0)
+        best = np.minimum(best, np.where(ok, t, np.inf).min(axis=1))
+    humans_xy = np.asarray(humans_xy, np.float64).reshape(-1, 2)
+    if len(humans_xy):
+        rx, ry = humans_xy[:, 0] - x, humans_xy[:, 1] - y       # (N,)
+        n2 = (1.0 + xc * xc)[:, None]                            # |d|^2
+        b = np.multiply.outer(dx, rx) + np.multiply.outer(dy, ry)  # d . (centre - o)
+        cc = rx * rx + ry * ry - human_radius_m * human_radius_m
+        disc = b * b - n2 * cc
+        th = (b - np.sqrt(np.maximum(disc, 0.0))) / n2
+        ok = (disc > 0) & (th > 1e-6) & (cc > 0)
+        best = np.minimum(best, np.where(ok, th, np.inf).min(axis=1))
+    return best.astype(np.float32)

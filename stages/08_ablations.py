@@ -1,9 +1,9 @@
-"""Stage 07: the paper's ablations (Tables "goal settings", "planners", "realizable-action learning",
+"""Stage 08: the paper's ablations (Tables "goal settings", "planners", "realizable-action learning",
 "latent representation"; paper sections 4.4-4.8).
 
 Reads:  params.yaml sections `ablations`, `diffusion`, `train_diffusion`, `latent_ablation` and the
         evaluation's (`sim`, `collect`, `encoder`, `world_model`, `planner`, `eval`); the checkpoints of
-        stages 03 / 04, the collect data and encode cache (01 / 02), the results of stages 05 / 06.
+        stages 03 / 04, the collect data and encode cache (01 / 02), the results of stages 06 / 07.
 Writes: artifacts/<profile>/ablations/{<name>.json, <name>.meta.json, <name>/<row>/...,
         diffusion/, latent/, summary.json}, reports/<profile>/ablations.md.
 `--only NAME` runs one ablation (its json files are replaced, the others' kept); a full run removes the

@@ -1,4 +1,4 @@
-"""Stage 05: closed-loop evaluation with position goals (paper Table "main results", "goal settings").
+"""Stage 06: closed-loop evaluation with position goals (paper Table "main results", "goal settings").
 
 Reads:  params.yaml sections `sim`, `encoder`, `world_model`, `planner`, `eval` (and `collect.jpeg_quality`);
         artifacts/<profile>/train_wm/social_wm/model.pt, artifacts/<profile>/train_cvae/model.pt,

@@ -1,7 +1,7 @@
-"""Stage 06: closed-loop evaluation with image goals, final image and image subgoal (paper Table "goal settings").
+"""Stage 07: closed-loop evaluation with image goals, final image and image subgoal (paper Table "goal settings").
 
 Reads:  params.yaml sections `sim`, `encoder`, `world_model`, `planner`, `eval` (and `collect.jpeg_quality`);
-        the world-model and CVAE checkpoints (stages 03, 04) and tau (calibrated as in stage 05, shared
+        the world-model and CVAE checkpoints (stages 03, 04) and tau (calibrated as in stage 06, shared
         through eval/planner_calibration.json).
 Writes: artifacts/<profile>/eval/{final_image,image_subgoal}/social_wm/{metrics.json, episodes.csv, episodes/},
         artifacts/<profile>/eval_image/summary.json, reports/<profile>/eval_<goal>.md (+ figures).

@@ -1,10 +1,10 @@
-"""Stage 08: the report, reports/<profile>/README.md (docs/artifacts.md), and its figures and videos.
+"""Stage 09: the report, reports/<profile>/README.md (docs/artifacts.md), and its figures and videos.
 
 Reads:  params.yaml sections `sim`, `planner`, `eval`, `report`; artifacts/<profile>/collect/stats.json
         (+ the val shards), encode_cache/manifest.json (+ the val cache), train_wm/diagnostic.json,
         train_wm/social_wm/model.pt, train_cvae/summary.json, eval/<goal>/social_wm/* for the four goal settings,
         eval/final_position/<method>/*, eval_transfer/final_position/<method>/metrics.json, reports/<profile>/run.json;
-        optional: ablations/<name>.json (stage 07), eval/planner_calibration.json, reports/<profile>/bench_planner.json.
+        optional: ablations/<name>.json (stage 08), eval/planner_calibration.json, reports/<profile>/bench_planner.json.
 Writes: reports/<profile>/README.md, figures/report_*.png, videos/*.gif; artifacts/<profile>/report/summary.json.
 """
 import sys

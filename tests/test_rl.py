@@ -1,0 +1,185 @@
+"""The learned baselines (socialwm.rl): seeding, the test-time observation, rewards, actions, the depth row."""
+from __future__ import annotations
+
+import dataclasses
+import logging
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from socialwm.config import load_params
+from socialwm.rl import rewards as R
+from socialwm.rl.env import ACTIONS, DepthSensor, ObsBuilder, TrainEnv, action_table, obs_dim, pointgoal
+from socialwm.rl.ppo import train_row
+from socialwm.sim.config import RobotConfig, SimConfig
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(scope="module")
+def test_params():
+    return load_params(ROOT / "params.yaml", "test")
+
+
+def _train(params, row, out, **run_changes):
+    run = dataclasses.replace(params["train_rl"], **run_changes)
+    return train_row(row, params["rl"], params["sim"], run, 2, out, logging.getLogger("test_rl"))
+
+
+def _weights(path):
+    return torch.load(path, weights_only=False)["policy"]
+
+
+def test_same_seed_same_weights_other_seed_other_weights(test_params, tmp_path):
+    a = _train(test_params, "navthinker", tmp_path / "a")
+    b = _train(test_params, "navthinker", tmp_path / "b")
+    _train(test_params, "navthinker", tmp_path / "c", seed=1)
+    assert a["env_steps"] == b["env_steps"] >= test_params["train_rl"].total_steps
+    wa, wb, wc = (_weights(tmp_path / d / "model.pt") for d in "abc")
+    assert all(torch.equal(wa[k], wb[k]) for k in wa)
+    assert not all(torch.equal(wa[k], wc[k]) for k in wa)
+    dyn_a = torch.load(tmp_path / "a" / "model.pt", weights_only=False)["dyn"]
+    dyn_b = torch.load(tmp_path / "b" / "model.pt", weights_only=False)["dyn"]
+    assert all(torch.equal(dyn_a[k], dyn_b[k]) for k in dyn_a)
+
+
+def test_a_finished_row_is_kept_and_an_interrupted_one_resumes(test_params, tmp_path, caplog):
+    out = tmp_path / "row"
+    first = _train(test_params, "ppo_pointnav", out)
+    mtime = (out / "model.pt").stat().st_mtime_ns
+    assert _train(test_params, "ppo_pointnav", out) == first          # up to date: not retrained
+    assert (out / "model.pt").stat().st_mtime_ns == mtime
+    # an interruption after a checkpoint: the rerun resumes from it instead of starting over
+    from socialwm.rl.ppo import ROW_SPECS, Trainer, save_torch
+
+    run = test_params["train_rl"]
+    trainer = Trainer(ROW_SPECS["ppo_pointnav"], test_params["rl"], test_params["sim"], run, 2)
+    trainer.update, trainer.global_step = 2, 2 * run.envs * test_params["rl"].rollout_steps
+    (out / "summary.json").unlink()
+    save_torch(out / "checkpoint.pt", trainer.state())
+    with caplog.at_level(logging.INFO, logger="test_rl"):
+        again = _train(test_params, "ppo_pointnav", out)
+    assert "resuming at update 2" in caplog.text
+    assert again["env_steps"] == first["env_steps"] and not (out / "checkpoint.pt").exists()
+
+
+def test_the_test_time_observation_holds_no_human_state(test_params, tmp_path):
+    from socialwm.eval.episodes import eval_sim_config, make_episode_set
+    from socialwm.eval.runner import episode_context
+    from socialwm.rl.eval_policy import RLPolicy
+    from socialwm.sim.env import SocialNavEnv
+
+    _train(test_params, "navthinker", tmp_path / "nt")
+    sim = test_params["sim"]
+    policy = RLPolicy(sim, str(tmp_path / "nt" / "model.pt"), name="navthinker")
+    spec = next(e for e in make_episode_set(sim, "home", 8, 0)["episodes"] if e["humans"])
+    env = SocialNavEnv(eval_sim_config(sim, "home"), mode="eval", render_obs=False)
+    obs, info = env.reset(seed=int(spec["seed"]), options={"episode": spec})
+    ctx = episode_context(env, info, spec, "final_position", 1.0)
+    # the same depth rows, two worlds: the real pedestrians and pedestrians moved elsewhere (and their count);
+    # a policy that reads any human state from info would act differently in the second
+    s1, s2 = policy.start(ctx), policy.start(ctx)
+    fake = dict(info, humans=np.zeros((9, 2)) + 100.0, min_human_dist=0.0, collision=True)
+    camera = {"row": policy.scan(s1, info)}
+    policy.scan = lambda state, inf: camera["row"]                 # both worlds' camera rows: the real one
+    vec_dim = obs_dim(policy.cfg)
+    for _ in range(5):
+        a1 = policy.act_batch([s1], [obs], [info])[0]
+        a2 = policy.act_batch([s2], [obs], [fake])[0]
+        assert np.array_equal(a1, a2)
+        assert s1.builder.vector(obs["pose"], obs["goal"]).shape == (vec_dim,)
+        assert torch.equal(s1.h, s2.h)
+        obs, _, term, trunc, info = env.step(a1)
+        camera["row"] = DepthSensor(policy.cfg, sim.camera.hfov_deg, sim.humans.radius_m).scan(
+            s1.walls, info["robot_pose"], info["humans"])
+        fake = dict(info, humans=-info["humans"])
+        if term or trunc:
+            break
+    # the observation is depth + point goal + previous action, nothing else
+    assert vec_dim == policy.cfg.frame_stack * policy.cfg.depth_rays + 3 + 1
+
+
+def test_the_scan_is_the_depth_images_horizon_row():
+    from socialwm.sim.config import CameraConfig
+    from socialwm.sim.env import SocialNavEnv
+    from socialwm.sim.render import depth_scan, ray_offsets
+
+    cfg = SimConfig(camera=CameraConfig(width=48, height=48), n_scenes=4)
+    env = SocialNavEnv(cfg, mode="eval")
+    _, info = env.reset(seed=5, options={"scene_index": 1})
+    xc = ray_offsets(48, cfg.camera.hfov_deg)
+    for _ in range(20):
+        _, _, term, trunc, info = env.step([0.2, 0.0, 0.15])
+        row = env.render_depth()[24]
+        scan = depth_scan(env.scene.walls, info["robot_pose"], info["humans"], xc, cfg.camera.max_depth_m)
+        np.testing.assert_allclose(scan, row, atol=1e-4)
+        if term or trunc:
+            break
+
+
+def test_actions_map_into_the_bounds():
+    for robot in (RobotConfig(), RobotConfig(fwd_max_m=0.1, yaw_max_rad=0.2, fwd_min_m=0.0, lat_max_m=0.0)):
+        table = action_table(robot)
+        assert table.shape == (len(ACTIONS), 3)
+        assert (table >= np.array(robot.action_low) - 1e-12).all()
+        assert (table <= np.array(robot.action_high) + 1e-12).all()
+        np.testing.assert_allclose(table[ACTIONS.index("stop")], 0.0)
+        assert table[ACTIONS.index("forward")][0] == robot.fwd_max_m
+        assert table[ACTIONS.index("turn_left")][2] == robot.yaw_max_rad > 0
+        assert table[ACTIONS.index("turn_right")][2] == -robot.yaw_max_rad
+
+
+def _ev(**kw):
+    base = dict(geo_prev=5.0, geo_new=4.75, success=False, collision=False, wall_contact=False, goal_dist=4.0)
+    return R.StepEvent(**{**base, **kw})
+
+
+def test_habitat_reward():
+    assert R.habitat(_ev()) == pytest.approx(0.25 - 0.01)
+    assert R.habitat(_ev(geo_new=5.25)) == pytest.approx(-0.25 - 0.01)
+    assert R.habitat(_ev(success=True, geo_new=0.1)) == pytest.approx(4.9 - 0.01 + 2.5)
+    assert R.habitat(_ev(geo_new=float("inf"))) == pytest.approx(-0.01)
+
+
+def test_falcon_reward():
+    assert R.falcon(_ev()) == pytest.approx(-0.002 + 1.5 * 0.25)
+    assert R.falcon(_ev(success=True, geo_new=0.1, goal_dist=0.1)) == pytest.approx(-0.002 + 1.5 * 4.9 + 10)
+    # humans within 2 m cost -0.003 exp(-d / 2) each while the goal is more than 2 m away; one at 3 m costs nothing
+    near = _ev(human_dists=np.array([1.0, 0.6, 3.0]), path_hit=np.array([-1, -1, -1]))
+    assert R.falcon(near) == pytest.approx(-0.002 + 0.375 - 0.003 * (np.exp(-0.5) + np.exp(-0.3)))
+    assert R.falcon(dataclasses.replace(near, goal_dist=1.5)) == pytest.approx(-0.002 + 0.375)
+    # the first of a human's next path points on the robot, at index t: -0.0005 / (1 + t)
+    path = _ev(human_dists=np.array([5.0, 5.0]), path_hit=np.array([0, 2]))
+    assert R.falcon(path) == pytest.approx(-0.002 + 0.375 - 0.0005 * (1 + 1 / 3))
+    assert R.falcon(_ev(collision=True)) == pytest.approx(-0.002 + 0.375 - 0.015)
+    assert R.falcon(_ev(wall_contact=True, geo_new=5.0)) == pytest.approx(-0.002 - 0.005)
+    assert R.REWARDS["navthinker"] is R.falcon and R.REWARDS["ppo_pointnav"] is R.habitat
+
+
+def test_observation_and_privileged_targets(test_params):
+    cfg, sim = test_params["rl"], test_params["sim"]
+    b = ObsBuilder(cfg)
+    scan = np.linspace(0, 1, cfg.depth_rays, dtype=np.float32)
+    b.reset(scan)
+    v = b.vector([0.0, 0.0, 0.0], [0.0, 3.0])
+    assert v.shape == (obs_dim(cfg),) and v[-1] == 0                    # no previous action yet
+    np.testing.assert_allclose(v[-4:-1], [3.0 / cfg.depth_max_m, 0.0, 1.0], atol=1e-6)   # goal to the left
+    b.push(scan[::-1], 2)
+    assert b.vector([0, 0, 0], [1, 0])[-1] == 3
+    np.testing.assert_allclose(pointgoal([1.0, 1.0, np.pi / 2], [1.0, 3.0], 10.0), [0.2, 1.0, 0.0], atol=1e-6)
+    sensor = DepthSensor(cfg, sim.camera.hfov_deg, sim.humans.radius_m)
+    assert sensor.scan(np.zeros((0, 2, 2)), [0, 0, 0], np.array([[2.0, 0.0]]))[cfg.depth_rays // 2] == \
+        pytest.approx((2.0 - 0.3) / cfg.depth_max_m, abs=0.02)
+    env = TrainEnv(sim, cfg, 2, 2, seed=0, need_privileged=True)
+    for _ in range(5):
+        env.step(np.array([1, 2]), R.falcon)
+    for i, p in enumerate(env.priv):
+        core = env.cores[i]
+        n = len(core.humans)
+        assert p["count"] == min(n, cfg.aux_humans) and p["mask"].sum() == min(n, cfg.aux_humans)
+        if n:
+            x, y, yaw = core.physics.pose
+            d = np.hypot(*(core.humans - (x, y)).T)
+            assert np.hypot(*p["pos"][0]) == pytest.approx(d.min(), abs=1e-4)   # nearest first, robot frame
