@@ -367,6 +367,11 @@ profiles:
     # lambda_id_imagined > 0 (not in the paper): the ID head also learns on imagined transitions, which the planner scores
     train_wm: {pretrain_epochs: 5, joint_epochs: 6, windows_per_epoch: 8000, lr: 0.001, lambda_id: 0.5, lambda_id_imagined: 0.5, sigreg_projections: 64, val_windows: 1000, max_train_minutes: 7.0}
     train_cvae: {epochs: 8, max_train_minutes: 4.0}   # base CVAE (2.9M parameters at M=16, D=64): ~3 min on 2 cores
+    # learned baselines: the three rows at once on 2 cores, each capped at 25 min wall; 16 envs per row amortise the
+    # network's per-step cost over the env steps; 4 epochs x 4 minibatches reuse each rollout more (CleanRL's)
+    rl: {hidden: 256, epochs: 4, minibatches: 4, dyn_deter: 64, dyn_stoch: 16, dyn_warmup: 2000, dyn_batches: 2,
+         dyn_seq: 16}
+    train_rl: {total_steps: 1500000, envs: 16, max_train_minutes: 25.0}
     # the behaviour data's chunks hold one intent for 3-10 steps, so given the history the CVAE's
     # prior is peaked on "continue"; a warmer prior gives the planner real alternatives
     # xy_whitened: chunk-level AUROC of c_safe on validation 0.83 against 0.79 for the paper's plain xy norm

@@ -64,6 +64,56 @@ def bench_sim(sim_cfg, size: int, steps: int, repeats: int, collect_cfg=None) ->
     return dict(size=size, steps_per_s=statistics.median(rates), runs=repeats, humans=cfg.humans.max_count)
 
 
+def bench_rl_env(sim_cfg, rl_cfg, steps: int, repeats: int, size: int = 128) -> dict:
+    """Steps/s on one core of the learned baselines' training env (depth row, no image; socialwm.rl.env.TrainEnv,
+    one env, max humans) with the point-nav reward and with Falcon's (privileged targets included), against the
+    RGB env at size x size (SocialNavEnv, mode 'eval') on the same uniform random discrete actions and the same
+    episode resets, interleaved, median of `repeats` rounds."""
+    from socialwm.rl.env import TrainEnv, action_table, training_sim_config
+    from socialwm.rl.rewards import falcon, habitat
+    from socialwm.sim.env import SocialNavEnv
+
+    cfg = dataclasses.replace(sim_cfg, humans=dataclasses.replace(sim_cfg.humans, min_count=sim_cfg.humans.max_count))
+    rgb_cfg = training_sim_config(dataclasses.replace(cfg, camera=dataclasses.replace(cfg.camera, width=size,
+                                                                                      height=size)), 8)
+    table = action_table(cfg.robot)
+    rates = {"rgb": [], "ppo_pointnav": [], "falcon": []}
+    for r in range(repeats):
+        actions = np.random.default_rng(r).integers(0, 4, size=(steps, 1))
+        env, rng = SocialNavEnv(rgb_cfg, mode="eval"), np.random.default_rng(r)
+        env.reset(seed=r, options={"scene_index": int(rng.integers(8))})
+        t0 = time.perf_counter()
+        for a in actions:
+            _, _, term, trunc, _ = env.step(table[a[0]])
+            if term or trunc:
+                env.reset(options={"scene_index": int(rng.integers(8))})
+        rates["rgb"].append(steps / (time.perf_counter() - t0))
+        for row, fn in (("ppo_pointnav", habitat), ("falcon", falcon)):
+            env = TrainEnv(cfg, rl_cfg, 1, 8, seed=r, need_privileged=row == "falcon")
+            t0 = time.perf_counter()
+            for a in actions:
+                env.step(a, fn)
+            rates[row].append(steps / (time.perf_counter() - t0))
+    med = {k: statistics.median(v) for k, v in rates.items()}
+    return dict(size=size, rays=rl_cfg.depth_rays, runs=repeats, humans=cfg.humans.max_count,
+                rgb_steps_per_s=med["rgb"], ppo_pointnav_steps_per_s=med["ppo_pointnav"],
+                falcon_steps_per_s=med["falcon"], ratio_ppo_pointnav=med["ppo_pointnav"] / med["rgb"],
+                ratio_falcon=med["falcon"] / med["rgb"])
+
+
+def rl_env_section(r: dict) -> list[str]:
+    return [f"## Learned baselines' training env (depth row of {r['rays']} rays, no image; {r['humans']} humans)", "",
+            f"One env on one core, the same uniform random Discrete(4) actions and resets as the RGB env at "
+            f"{r['size']}x{r['size']} (eval mode), interleaved, median of {r['runs']} rounds; goal: at least 3x the "
+            "RGB env.", "",
+            md_table(["env", "steps/s (one core)", "ratio to RGB"],
+                     [[f"RGB env {r['size']}x{r['size']}", f"{r['rgb_steps_per_s']:.1f}", "1.00"],
+                      ["training env, point-nav reward", f"{r['ppo_pointnav_steps_per_s']:.1f}",
+                       f"{r['ratio_ppo_pointnav']:.2f}"],
+                      ["training env, Falcon reward + privileged targets", f"{r['falcon_steps_per_s']:.1f}",
+                       f"{r['ratio_falcon']:.2f}"]]), ""]
+
+
 def bench_encoders(enc_cfg, sizes: list[int]) -> list[dict]:
     import torch
 
@@ -300,6 +350,7 @@ def main(argv=None):
 
     sim_rows = [bench_sim(sim_cfg, s, args.steps, args.repeats) for s in sizes]
     coll_224 = bench_sim(sim_cfg, 224, args.steps, args.repeats, collect_cfg=collect_cfg)
+    rl_env = bench_rl_env(sim_cfg, params["rl"], args.steps, args.repeats)
     projected_h = PAPER_TRANSITIONS / (coll_224["steps_per_s"] * min(cores, 2)) / 3600
 
     enc_rows = []
@@ -323,6 +374,7 @@ def main(argv=None):
              f"{coll_224['steps_per_s']:.1f} steps/s per core. Projected time to collect the paper-scale "
              f"dataset ({PAPER_EPISODES} episodes, {PAPER_TRANSITIONS} transitions) on 2 cores: "
              f"**{projected_h:.2f} h**.", ""]
+    lines += rl_env_section(rl_env)
     if enc_rows:
         lines += [f"## Frozen encoder (efficientnet_lite0, runtime {params['encoder'].runtime}, {cores} threads)", "",
                   md_table(["input", "images/s at batch 64", "latency at batch 1 [ms]"],
@@ -349,7 +401,7 @@ def main(argv=None):
     lines += closed_loop_section(closed_loop)
     out = Path(args.reports) / args.profile / "bench.md"
     io.write_text(out, "\n".join(lines))
-    io.write_json(out.with_suffix(".json"), dict(sim=sim_rows, collect_224=coll_224,
+    io.write_json(out.with_suffix(".json"), dict(sim=sim_rows, collect_224=coll_224, rl_env=rl_env,
                                                  projected_paper_collect_h=projected_h, encoders=enc_rows,
                                                  encoder_runtimes=runtime_rows, planner=planner,
                                                  closed_loop=closed_loop, machine=machine_description()))

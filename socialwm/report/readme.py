@@ -16,6 +16,7 @@ import numpy as np
 from socialwm import io
 from socialwm.errors import ArtifactError
 from socialwm.eval.goals import SETTINGS
+from socialwm.report import rl as rl_report
 from socialwm.report.collisions import anatomy_section
 from socialwm.report.config import ReportConfig
 from socialwm.report.eval import LABELS, RATES, rate_cell
@@ -26,6 +27,7 @@ from socialwm.sections import STAGE_SECTIONS
 STAGES = {name: f"{i:02d} (`make {name}`)" for i, name in enumerate(STAGE_SECTIONS, 1)}  # stage -> how to run it
 GOALS = {g.name: g.label for g in SETTINGS}
 GOAL_STAGE = {g.name: g.stage for g in SETTINGS}
+OURS_FOR_PAPER = {"habitat_official": "ppo_pointnav"}   # the paper's row -> ours, where the names differ
 PAPER_MAIN_ROWS = {"astar": "A*", "orca": "ORCA", "habitat_official": "Habitat-official", "falcon": "Falcon",
                    "navthinker": "NavThinker", "social_wm": "Social-WM"}
 ID_ROWS = {"Latent WM": ("✗", "✗"), "+ Realizable ID": ("✓", "✗"), "Social-WM": ("✓", "✓")}
@@ -33,6 +35,7 @@ LATENT_KEYS = ("R2_x", "R2_y", "R2_yaw", "err_at_min_m", "regret_m")
 SEP = "‖"
 PER_STAGE_REPORTS = [("collect.md", "01 data collection"), ("encode_cache.md", "02 frozen-encoder cache"),
                      ("wm.md", "03 world model and residual diagnostic"), ("cvae.md", "04 CVAE proposer"),
+                     ("train_rl.md", "05 learned baselines' training"),
                      ("eval_final_position.md", "06 closed loop, final position"),
                      ("eval_position_subgoal.md", "06 closed loop, position subgoal"),
                      ("eval_transfer_final_position.md", "06 closed loop, zero-shot transfer"),
@@ -139,11 +142,12 @@ def main_results_tables(root: Path, methods: tuple[str, ...], transfer: bool) ->
         used[family] = metrics
         rows = []
         for key, name in PAPER_MAIN_ROWS.items():
-            m = metrics.get(key)
-            ours = [m["episodes"], *(rate_cell(m, k) for k in RATES)] if m else \
-                (["not run"] + ["-"] * 5 if key in ("astar", "orca", "social_wm")
-                 else ["not reimplemented"] + ["-"] * 5)
-            rows.append(([name], ours, paper_cells(pn[group][key])))
+            ours_key = OURS_FOR_PAPER.get(key, key)          # our learned rows carry our names
+            m = metrics.get(ours_key)
+            ours = [m["episodes"], *(rate_cell(m, k) for k in RATES)] if m else ["not run"] + ["-"] * 5
+            label = name if ours_key in ("astar", "orca", "social_wm") else \
+                f"{LABELS[ours_key].removesuffix(' (ours)')} (ours; paper row: {name})"
+            rows.append(([label], ours, paper_cells(pn[group][key])))
         title = ("Home family (stands for Social-HM3D; test split)" if family == "home"
                  else "Zero-shot transfer family (stands for Social-MP3D; never trained on)")
         lines += [f"### {title}", "",
@@ -338,8 +342,8 @@ def setting_section(profile: str, run: dict, stats: dict, manifest: dict, wm_cfg
         "**Evaluation**: fixed test episodes, " + "; ".join(f"{k} {v}" for k, v in episodes.items()) + " (the paper's "
         "Social-HM3D / Social-MP3D test sets are larger); every rate has a 95% bootstrap interval over episodes.",
         "**Baselines**: A* and ORCA follow the geodesic route; ORCA reads exact pedestrian states and our pedestrians "
-        "reciprocate, so it is far stronger here than in the paper. Habitat-official, Falcon and NavThinker are not "
-        "reimplemented (their rows show the paper's numbers only).",
+        "reciprocate, so it is far stronger here than in the paper. Habitat-official, Falcon and NavThinker are our "
+        "reductions trained by stage 05 (PPO point-nav, Falcon, NavThinker; the section \"Learned baselines\").",
     ]
     if planner_cfg is not None:
         p = planner_cfg
@@ -552,6 +556,7 @@ def build_report(artifacts_root, report_dir, sim_cfg, eval_cfg, cfg: ReportConfi
     torch.set_num_threads(1)
     wm = load_world_model(inputs.wm_path)
     main_lines, main_metrics = main_results_tables(root, methods, transfer)
+    main_lines += ["### Learned baselines", ""] + rl_report.readme_lines(root, report_dir, main_metrics["home"])
     held, windows = None, []
     if cfg.qualitative_examples:                       # held-out latents for the nominal-vs-realizable figure
         if log:
