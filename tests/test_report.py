@@ -98,7 +98,10 @@ def test_the_tables_hold_the_numbers_of_the_metrics_files(tree, readme):
     tabs = tables(text)
     home = tabs["Home family (stands for Social-HM3D; test split)"]
     transfer = tabs["Zero-shot transfer family (stands for Social-MP3D; never trained on)"]
-    labels = {"social_wm": "Social-WM", "astar": "A*", "orca": "ORCA"}
+    labels = {"social_wm": "Social-WM", "astar": "A*", "orca": "ORCA",
+              "ppo_pointnav": "PPO point-nav (ours; paper row: Habitat-official)",
+              "falcon": "Falcon (ours; paper row: Falcon)", "navthinker": "NavThinker (ours; paper row: NavThinker)"}
+    assert {"ppo_pointnav", "falcon", "navthinker"} <= set(PARAMS["eval"].methods)
     for method in PARAMS["eval"].methods:
         for table, base in ((home, "eval"), (transfer, "eval_transfer")):
             m = json.loads((art / base / "final_position" / method / "metrics.json").read_text())
@@ -236,7 +239,8 @@ def test_the_collision_anatomy_counts_the_metrics_collisions(tree, readme):
     block = lines[first:first + next(i for i, ln in enumerate(lines[first:]) if not ln.startswith("|"))]
     cells = [[c.strip() for c in ln.strip().strip("|").split("|")] for ln in block if not ln.startswith("|---")]
     got = {r[0]: r for r in cells[1:]}
-    labels = {"social_wm": "Social-WM", "astar": "A*", "orca": "ORCA"}
+    labels = {"social_wm": "Social-WM", "astar": "A*", "orca": "ORCA", "ppo_pointnav": "PPO point-nav (ours)",
+              "falcon": "Falcon (ours)", "navthinker": "NavThinker (ours)"}
     for method in PARAMS["eval"].methods:
         m = json.loads((art / "eval" / "final_position" / method / "metrics.json").read_text())
         n = round(m["H-Coll"] * m["episodes"])
@@ -267,3 +271,13 @@ def test_a_pedestrian_walking_into_a_standing_robot_from_behind():
     c = collision_of(_log(robot, humans), hfov_deg=90)
     assert not c.moving and not c.in_view and abs(c.bearing_deg) > 160 and c.robot_share < 0.01
     assert collision_of(_log(robot, humans, collided=False), hfov_deg=90) is None
+
+
+def test_the_learned_baselines_section_states_the_claims_with_intervals(readme):
+    text, out = readme
+    section = text.split("### Learned baselines", 1)[1].split("\n### ", 1)[0]
+    for name in ("PPO point-nav (ours)", "Falcon (ours)", "NavThinker (ours)"):
+        assert "Social-WM's H-Coll" in section and f"{name}'s" in section, name
+    assert "Falcon's reward and auxiliary tasks" in section and "plain PPO's" in section
+    assert section.count("paired difference") == 4 and section.count("[") >= 8
+    assert "figures/train_rl_curves.png" in section and (out / "figures" / "train_rl_curves.png").is_file()

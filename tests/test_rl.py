@@ -183,3 +183,20 @@ def test_observation_and_privileged_targets(test_params):
             x, y, yaw = core.physics.pose
             d = np.hypot(*(core.humans - (x, y)).T)
             assert np.hypot(*p["pos"][0]) == pytest.approx(d.min(), abs=1e-4)   # nearest first, robot frame
+
+
+def test_paired_difference_of_collisions(tmp_path):
+    import pandas as pd
+
+    from socialwm.report.rl import _verdict, paired_difference
+
+    ids = [f"e{i}" for i in range(40)]
+    for name, coll in (("a", [0] * 40), ("b", [1] * 20 + [0] * 20), ("c", [0] * 39 + [1])):
+        (tmp_path / name).mkdir()
+        pd.DataFrame({"episode_id": ids, "collision": coll}).to_csv(tmp_path / name / "episodes.csv", index=False)
+    ab = paired_difference(tmp_path / "a", tmp_path / "b")
+    assert ab["diff"] == pytest.approx(-0.5) and ab["ci95"][1] < 0 and ab["episodes"] == 40
+    assert _verdict(ab, "below", "above") == "below"
+    assert _verdict(paired_difference(tmp_path / "b", tmp_path / "a"), "below", "above") == "above"
+    assert _verdict(paired_difference(tmp_path / "a", tmp_path / "c"), "below", "above").startswith("not")
+    assert paired_difference(tmp_path / "a", tmp_path / "missing") is None
