@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import logging
 from pathlib import Path
 
@@ -45,24 +46,39 @@ def test_same_seed_same_weights_other_seed_other_weights(test_params, tmp_path):
     assert all(torch.equal(dyn_a[k], dyn_b[k]) for k in dyn_a)
 
 
-def test_a_finished_row_is_kept_and_an_interrupted_one_resumes(test_params, tmp_path, caplog):
-    out = tmp_path / "row"
-    first = _train(test_params, "ppo_pointnav", out)
-    mtime = (out / "model.pt").stat().st_mtime_ns
-    assert _train(test_params, "ppo_pointnav", out) == first          # up to date: not retrained
-    assert (out / "model.pt").stat().st_mtime_ns == mtime
-    # an interruption after a checkpoint: the rerun resumes from it instead of starting over
-    from socialwm.rl.ppo import ROW_SPECS, Trainer, save_torch
+def test_a_finished_row_is_kept_and_an_interrupted_one_resumes_exactly(test_params, tmp_path, caplog, monkeypatch):
+    from socialwm.rl.ppo import Trainer
 
-    run = test_params["train_rl"]
-    trainer = Trainer(ROW_SPECS["ppo_pointnav"], test_params["rl"], test_params["sim"], run, 2)
-    trainer.update, trainer.global_step = 2, 2 * run.envs * test_params["rl"].rollout_steps
-    (out / "summary.json").unlink()
-    save_torch(out / "checkpoint.pt", trainer.state())
+    whole = _train(test_params, "navthinker", tmp_path / "whole")
+    mtime = (tmp_path / "whole" / "model.pt").stat().st_mtime_ns
+    assert _train(test_params, "navthinker", tmp_path / "whole") == whole      # up to date: not retrained
+    assert (tmp_path / "whole" / "model.pt").stat().st_mtime_ns == mtime
+    # killed during update 6 (after the checkpoint of update 4): the rerun resumes and ends where the whole run did
+    calls, update = [], Trainer._update
+
+    def dies_at_six(self, *args):
+        calls.append(1)
+        if len(calls) == 6:
+            raise KeyboardInterrupt
+        return update(self, *args)
+
+    monkeypatch.setattr(Trainer, "_update", dies_at_six)
+    with pytest.raises(KeyboardInterrupt):
+        _train(test_params, "navthinker", tmp_path / "cut")
+    monkeypatch.setattr(Trainer, "_update", update)
+    assert (tmp_path / "cut" / "checkpoint.pt").is_file() and not (tmp_path / "cut" / "model.pt").exists()
     with caplog.at_level(logging.INFO, logger="test_rl"):
-        again = _train(test_params, "ppo_pointnav", out)
-    assert "resuming at update 2" in caplog.text
-    assert again["env_steps"] == first["env_steps"] and not (out / "checkpoint.pt").exists()
+        resumed = _train(test_params, "navthinker", tmp_path / "cut")
+    assert "resuming at update 4" in caplog.text and not (tmp_path / "cut" / "checkpoint.pt").exists()
+    assert resumed["env_steps"] == whole["env_steps"]
+    for part in ("policy", "dyn"):
+        wa = torch.load(tmp_path / "whole" / "model.pt", weights_only=False)[part]
+        wb = torch.load(tmp_path / "cut" / "model.pt", weights_only=False)[part]
+        assert all(torch.equal(wa[k], wb[k]) for k in wa), part
+    hist = [json.loads((tmp_path / d / "history.json").read_text()) for d in ("whole", "cut")]
+    drop = ("steps_per_s", "wall_s")
+    assert [{k: v for k, v in r.items() if k not in drop} for r in hist[0]] == \
+        [{k: v for k, v in r.items() if k not in drop} for r in hist[1]]
 
 
 def test_the_test_time_observation_holds_no_human_state(test_params, tmp_path):

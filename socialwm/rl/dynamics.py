@@ -114,6 +114,13 @@ class Replay:
     def __len__(self) -> int:
         return self.size * self.n
 
+    def state(self) -> dict:
+        return {"data": self.data, "ptr": self.ptr, "size": self.size}
+
+    def load(self, st: dict) -> None:
+        self.data = {k: np.array(v) for k, v in st["data"].items()}
+        self.ptr, self.size = int(st["ptr"]), int(st["size"])
+
     def add(self, **rows) -> None:
         """One (n_envs, ...) row per key."""
         for k in self.KEYS:

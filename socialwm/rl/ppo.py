@@ -94,6 +94,10 @@ class Trainer:
         self.gen = torch.Generator().manual_seed(self.seed)
         self.rng = np.random.default_rng(self.seed)
         self.update, self.global_step, self.history, self.train_s = 0, 0, [], 0.0
+        self.replay = None
+        if self.dyn:
+            from socialwm.rl.dynamics import Replay
+            self.replay = Replay(cfg, run.envs)
 
     @property
     def n_updates(self) -> int:
@@ -107,7 +111,8 @@ class Trainer:
                 "dyn_opt": self.dyn_opt.state_dict() if self.dyn_opt else None, "update": self.update,
                 "global_step": self.global_step, "history": self.history, "train_s": self.train_s,
                 "gen": self.gen.get_state(), "rng": self.rng.bit_generator.state,
-                "torch_rng": torch.get_rng_state(), "key": self.key()}
+                "torch_rng": torch.get_rng_state(), "key": self.key(),
+                "replay": None if self.replay is None else self.replay.state()}
 
     def load(self, st: dict) -> None:
         self.policy.load_state_dict(st["policy"])
@@ -122,6 +127,8 @@ class Trainer:
         self.gen.set_state(st["gen"])
         self.rng.bit_generator.state = st["rng"]
         torch.set_rng_state(st["torch_rng"])
+        if self.replay is not None:
+            self.replay.load(st["replay"])
 
     def key(self) -> dict:
         """What makes a checkpoint this run's: the row, the configs, the scenes."""
@@ -139,13 +146,9 @@ class Trainer:
             if st.get("key") == self.key():
                 self.load(st)
                 log.info("%s: resuming at update %d (%d steps)", row.name, self.update, self.global_step)
+        start = self.update
         n, T = run.envs, cfg.rollout_steps
-        env = TrainEnv(self.sim_cfg, cfg, n, self.scenes, seed=self.seed + 7919 * self.update,
-                       need_privileged=row.aux or row.dynamics)
-        replay = None
-        if self.dyn:
-            from socialwm.rl.dynamics import Replay
-            replay = Replay(cfg, n)
+        replay = self.replay
         D = obs_dim(cfg)
         E = cfg.dyn_deter if self.dyn else 0
         obs_b = torch.zeros(T, n, D)
@@ -153,18 +156,23 @@ class Trainer:
         act_b = torch.zeros(T, n, dtype=torch.long)
         logp_b, val_b, rew_b, done_b = (torch.zeros(T, n) for _ in range(4))
         priv_b = [None] * T
-        obs = torch.from_numpy(env.obs)
-        first = torch.ones(n, dtype=torch.bool)
-        reward_prev = np.zeros(n, np.float32)
-        h = z = None
-        if self.dyn:
-            h, z = self.dyn.initial(n)
         t_start = time.perf_counter() - self.train_s
         truncated_run = False
         while self.update < self.n_updates:
             if run.max_train_minutes and time.perf_counter() - t_start > 60.0 * run.max_train_minutes:
                 truncated_run = True
                 break
+            if self.update % run.checkpoint_every == 0 or self.update == start:
+                # a segment between checkpoints starts fresh episodes from its own seed, so that a run resumed
+                # from a checkpoint continues exactly as the uninterrupted run does
+                env = TrainEnv(self.sim_cfg, cfg, n, self.scenes, seed=self.seed + 7919 * self.update,
+                               need_privileged=row.aux or row.dynamics)
+                obs = torch.from_numpy(env.obs)
+                first = torch.ones(n, dtype=torch.bool)
+                reward_prev = np.zeros(n, np.float32)
+                h = z = None
+                if self.dyn:
+                    h, z = self.dyn.initial(n)
             finished, t_roll = [], time.perf_counter()
             for t in range(T):
                 with torch.no_grad():
