@@ -497,7 +497,8 @@ def depth_scan(walls, robot_pose, humans_xy, xc: np.ndarray, max_depth_m: float,
 
     walls are floor-to-ceiling and pedestrians taller than the camera, so in this 2.5D world this
     row is what every row of the depth image between floor and ceiling would see; `xc` from
-    `ray_offsets`. No colour is computed: one (R, S) wall and one (R, N) cylinder intersection."""
+    `ray_offsets`. No colour is computed: walls wholly behind the camera or wholly outside the
+    rays' wedge are dropped, then one (R, S) wall and one (R, N) cylinder intersection."""
     x, y, yaw = float(robot_pose[0]), float(robot_pose[1]), float(robot_pose[2])
     c, s = math.cos(yaw), math.sin(yaw)
     dx = c + s * xc                                          # world ray direction (forward 1, left -xc)
@@ -505,13 +506,20 @@ def depth_scan(walls, robot_pose, humans_xy, xc: np.ndarray, max_depth_m: float,
     best = np.full(len(xc), float(max_depth_m))
     walls = np.asarray(walls, np.float64).reshape(-1, 2, 2)
     if len(walls):
-        p0x, p0y = walls[:, 0, 0], walls[:, 0, 1]
-        ex, ey = walls[:, 1, 0] - p0x, walls[:, 1, 1] - p0y
-        wx, wy = p0x - x, p0y - y                             # (S,)
+        rel = walls - (x, y)                                  # (S, 2, 2) endpoints relative to the camera
+        fwd = rel[..., 0] * c + rel[..., 1] * s               # (S, 2) along the optical axis
+        left = rel[..., 1] * c - rel[..., 0] * s              # (S, 2) to the left
+        k = max(float(np.abs(xc).max()), 1e-9)                # the wedge |left| <= k fwd holds every ray
+        out = (fwd <= 0).all(1) | (left > k * fwd).all(1) | (-left > k * fwd).all(1)
+        rel = rel[~out]
+    if len(walls) and len(rel):
+        wx, wy = rel[:, 0, 0], rel[:, 0, 1]                   # (S,) first endpoint - camera
+        ex, ey = rel[:, 1, 0] - wx, rel[:, 1, 1] - wy
         den = np.multiply.outer(dx, ey) - np.multiply.outer(dy, ex)   # cross(d, e) (R, S)
         with np.errstate(divide="ignore", invalid="ignore"):
-            t = (wx * ey - wy * ex) / den                     # depth along d (optical-axis units)
-            u = (np.multiply.outer(dy, wx) - np.multiply.outer(dx, wy)) / den  # position on the segment
+            inv = 1.0 / den
+            t = (wx * ey - wy * ex) * inv                     # depth along d (optical-axis units)
+            u = (np.multiply.outer(dy, wx) - np.multiply.outer(dx, wy)) * inv  # position on the segment
         ok = (t > 1e-6) & (u >= 0.0) & (u <= 1.0)
         best = np.minimum(best, np.where(ok, t, np.inf).min(axis=1))
     humans_xy = np.asarray(humans_xy, np.float64).reshape(-1, 2)
