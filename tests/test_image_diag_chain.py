@@ -1,4 +1,4 @@
-"""Stage 06's image-goal diagnostics on the session's test-profile chain (tests/conftest.py): diagnostics.json
+"""Stage 07's image-goal diagnostics on the session's test-profile chain (tests/conftest.py): diagnostics.json
 agrees with the metrics files and its own params, and the reports carry its section."""
 import json
 

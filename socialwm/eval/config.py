@@ -1,4 +1,4 @@
-"""Typed configs of the closed-loop evaluation (stages 05 / 06) and of the ablations run on it (stage 07).
+"""Typed configs of the closed-loop evaluation (stages 06 / 07) and of the ablations run on it (stage 08).
 
 Bounds live in ``field(metadata=...)`` and are validated by the params loader and ``__post_init__``.
 """
@@ -10,7 +10,8 @@ from socialwm.eval.goals import GOALS
 from socialwm.planner.config import CEMConfig
 from socialwm.schema import check_bounds
 
-METHODS = ("social_wm", "astar", "orca")
+METHODS = ("social_wm", "astar", "orca", "ppo_pointnav", "falcon", "navthinker")
+RL_METHODS = ("ppo_pointnav", "falcon", "navthinker")   # trained by stage 05 (socialwm.rl)
 ABLATIONS = ("goals", "planners", "realizable_id", "latent")
 
 
@@ -29,7 +30,7 @@ class EvalConfig:
     (1 = one at a time; the logs equal the one-at-a-time ones up to float rounding; docs/method.md);
     plot_episodes: episodes per method drawn in the report's top-down figure.
 
-    Image-goal diagnostics (stage 06, socialwm/eval/diagnostics.py; docs/metrics.md): diag_radii_m: the
+    Image-goal diagnostics (stage 07, socialwm/eval/diagnostics.py; docs/metrics.md): diag_radii_m: the
     wider radii of the closest-approach SR (the headline SR keeps sim.episode.success_radius_m);
     diag_landscape_episodes: test routes whose goal and `diag_landscape_nodes` intermediate nodes get a
     goal-cost landscape (0 = none), views on a `diag_step_m` grid within `diag_radius_m` of the node at
@@ -86,7 +87,7 @@ class EvalConfig:
 
 @dataclass(frozen=True)
 class AblationsConfig:
-    """Stage 07. run: which ablations (in order; `latent` needs no closed loop); goal: the goal setting
+    """Stage 08. run: which ablations (in order; `latent` needs no closed loop); goal: the goal setting
     of the planners and realizable_id ablations (the paper: image_subgoal); episodes: the first N of
     the main evaluation's home test episodes of that goal (0 = all it plays: `eval.episodes`, or
     `eval.image_episodes` for an image goal); cem: the MPC planner (LeWM's CEM)."""

@@ -1,4 +1,4 @@
-"""Image-goal diagnostics (stage 06, docs/metrics.md): why image-goal episodes fail, from their logs.
+"""Image-goal diagnostics (stage 07, docs/metrics.md): why image-goal episodes fail, from their logs.
 
 Three parts, each written to artifacts/<p>/eval_image/diagnostics.json:
 
@@ -252,7 +252,7 @@ def rankings(policy, logs: list[Path], specs: dict, sim_cfg, goal: str, ev, spac
 
 
 def run(setup, goals, tau: float | None, log=None) -> dict:
-    """All three parts for the given image goal settings of stage 06; returns the diagnostics.json body."""
+    """All three parts for the given image goal settings of stage 07; returns the diagnostics.json body."""
     from socialwm.eval.experiment import checkpoints, episodes_for, thresholds
     from socialwm.planner.social_wm import build_social_wm
 

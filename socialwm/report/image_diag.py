@@ -171,7 +171,7 @@ def write_sections(diag: dict, report_dir: Path, goals, dpi: int = 90) -> list[P
 
 
 def readme_lines(artifacts: Path) -> list[str]:
-    """The README's short summary of the image-goal diagnostics (empty when stage 06 wrote none)."""
+    """The README's short summary of the image-goal diagnostics (empty when stage 07 wrote none)."""
     path = Path(artifacts) / "eval_image" / "diagnostics.json"
     if not path.is_file():
         return []
@@ -197,5 +197,5 @@ def readme_lines(artifacts: Path) -> list[str]:
     return ["### Image goals: diagnostics", "",
             "Social-WM's closest approach to the goal, the SR within wider radii, the route progress and how often "
             "the planner's imagined image cost picks the candidate that truly progresses most; from "
-            "`eval_image/diagnostics.json` (stage 06). Details, the cost landscape and the other rankings in each "
+            "`eval_image/diagnostics.json` (stage 07). Details, the cost landscape and the other rankings in each "
             "goal's report.", "", md_table(header, rows), ""]

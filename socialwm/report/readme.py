@@ -17,6 +17,7 @@ from socialwm import io
 from socialwm.errors import ArtifactError
 from socialwm.eval.goals import SETTINGS
 from socialwm.report import image_diag
+from socialwm.report import rl as rl_report
 from socialwm.report.collisions import anatomy_section
 from socialwm.report.config import ReportConfig
 from socialwm.report.eval import LABELS, RATES, rate_cell
@@ -27,6 +28,7 @@ from socialwm.sections import STAGE_SECTIONS
 STAGES = {name: f"{i:02d} (`make {name}`)" for i, name in enumerate(STAGE_SECTIONS, 1)}  # stage -> how to run it
 GOALS = {g.name: g.label for g in SETTINGS}
 GOAL_STAGE = {g.name: g.stage for g in SETTINGS}
+OURS_FOR_PAPER = {"habitat_official": "ppo_pointnav"}   # the paper's row -> ours, where the names differ
 PAPER_MAIN_ROWS = {"astar": "A*", "orca": "ORCA", "habitat_official": "Habitat-official", "falcon": "Falcon",
                    "navthinker": "NavThinker", "social_wm": "Social-WM"}
 ID_ROWS = {"Latent WM": ("✗", "✗"), "+ Realizable ID": ("✓", "✗"), "Social-WM": ("✓", "✓")}
@@ -34,12 +36,13 @@ LATENT_KEYS = ("R2_x", "R2_y", "R2_yaw", "err_at_min_m", "regret_m")
 SEP = "‖"
 PER_STAGE_REPORTS = [("collect.md", "01 data collection"), ("encode_cache.md", "02 frozen-encoder cache"),
                      ("wm.md", "03 world model and residual diagnostic"), ("cvae.md", "04 CVAE proposer"),
-                     ("eval_final_position.md", "05 closed loop, final position"),
-                     ("eval_position_subgoal.md", "05 closed loop, position subgoal"),
-                     ("eval_transfer_final_position.md", "05 closed loop, zero-shot transfer"),
-                     ("eval_image_subgoal.md", "06 closed loop, image subgoal"),
-                     ("eval_final_image.md", "06 closed loop, final image"),
-                     ("ablations.md", "07 ablations"), ("bench.md", "benchmarks (`make bench`)"),
+                     ("train_rl.md", "05 learned baselines' training"),
+                     ("eval_final_position.md", "06 closed loop, final position"),
+                     ("eval_position_subgoal.md", "06 closed loop, position subgoal"),
+                     ("eval_transfer_final_position.md", "06 closed loop, zero-shot transfer"),
+                     ("eval_image_subgoal.md", "07 closed loop, image subgoal"),
+                     ("eval_final_image.md", "07 closed loop, final image"),
+                     ("ablations.md", "08 ablations"), ("bench.md", "benchmarks (`make bench`)"),
                      ("bench_planner.md", "planning-latency benchmark (`make bench-planner`)")]
 EXISTING_FIGURES = [("wm_loss_curves.png", "world-model training curves (stage 03)"),
                     ("wm_roc.png", "residual ROC, observed and imagined transitions (stage 03)"),
@@ -47,8 +50,8 @@ EXISTING_FIGURES = [("wm_loss_curves.png", "world-model training curves (stage 0
                     ("cvae_loss_curves.png", "CVAE training curves (stage 04)"),
                     ("cvae_samples.png", "CVAE sampled chunks on held-out contexts (stage 04)"),
                     ("collect_frames.png", "egocentric frames of one collected episode (stage 01)"),
-                    ("eval_final_position_topdown.png", "closed-loop episodes, final position (stage 05)"),
-                    ("eval_transfer_final_position_topdown.png", "closed-loop episodes, transfer family (stage 05)")]
+                    ("eval_final_position_topdown.png", "closed-loop episodes, final position (stage 06)"),
+                    ("eval_transfer_final_position_topdown.png", "closed-loop episodes, transfer family (stage 06)")]
 
 
 # ------------------------------------------------------------------------------------------------
@@ -78,7 +81,7 @@ def read_optional(path: Path) -> dict | None:
 
 
 def load_ablations(root: Path) -> dict[str, dict | None]:
-    """{name: {"rows": ..., "meta": ...} or None when stage 07 has not written it}."""
+    """{name: {"rows": ..., "meta": ...} or None when stage 08 has not written it}."""
     out = {}
     for name in ("planners", "realizable_id", "latent", "goals"):
         rows = read_optional(root / "ablations" / f"{name}.json")
@@ -140,11 +143,12 @@ def main_results_tables(root: Path, methods: tuple[str, ...], transfer: bool) ->
         used[family] = metrics
         rows = []
         for key, name in PAPER_MAIN_ROWS.items():
-            m = metrics.get(key)
-            ours = [m["episodes"], *(rate_cell(m, k) for k in RATES)] if m else \
-                (["not run"] + ["-"] * 5 if key in ("astar", "orca", "social_wm")
-                 else ["not reimplemented"] + ["-"] * 5)
-            rows.append(([name], ours, paper_cells(pn[group][key])))
+            ours_key = OURS_FOR_PAPER.get(key, key)          # our learned rows carry our names
+            m = metrics.get(ours_key)
+            ours = [m["episodes"], *(rate_cell(m, k) for k in RATES)] if m else ["not run"] + ["-"] * 5
+            label = name if ours_key in ("astar", "orca", "social_wm") else \
+                f"{LABELS[ours_key].removesuffix(' (ours)')} (ours; paper row: {name})"
+            rows.append(([label], ours, paper_cells(pn[group][key])))
         title = ("Home family (stands for Social-HM3D; test split)" if family == "home"
                  else "Zero-shot transfer family (stands for Social-MP3D; never trained on)")
         lines += [f"### {title}", "",
@@ -159,10 +163,10 @@ def goal_table(root: Path, abl: dict | None) -> list[str]:
     pn = paper_numbers()["goal_settings"]
     rows = []
     if abl is not None:
-        source = f"`ablations/goals.json` (stage 07; {_meta_line(abl['meta'])})"
+        source = f"`ablations/goals.json` (stage 08; {_meta_line(abl['meta'])})"
         get = lambda goal: abl["rows"].get(GOALS[goal])
     else:
-        source = "`eval/<goal>/social_wm/metrics.json` (stages 05 and 06)"
+        source = "`eval/<goal>/social_wm/metrics.json` (stages 06 and 07)"
         get = lambda goal: read_metrics(root / "eval" / goal / "social_wm" / "metrics.json", GOAL_STAGE[goal])
     for goal, name in GOALS.items():
         m = get(goal)
@@ -188,7 +192,7 @@ def _meta_notes(meta: dict) -> list[str]:
 
 
 def _not_run_line(root: Path, name: str) -> str:
-    return (f"**not run**: `{root.parent.name}/{root.name}/ablations/{name}.json` does not exist; run stage 07 "
+    return (f"**not run**: `{root.parent.name}/{root.name}/ablations/{name}.json` does not exist; run stage 08 "
             f"(`make ablations PROFILE={root.name}`) to fill our columns.")
 
 
@@ -339,8 +343,8 @@ def setting_section(profile: str, run: dict, stats: dict, manifest: dict, wm_cfg
         "**Evaluation**: fixed test episodes, " + "; ".join(f"{k} {v}" for k, v in episodes.items()) + " (the paper's "
         "Social-HM3D / Social-MP3D test sets are larger); every rate has a 95% bootstrap interval over episodes.",
         "**Baselines**: A* and ORCA follow the geodesic route; ORCA reads exact pedestrian states and our pedestrians "
-        "reciprocate, so it is far stronger here than in the paper. Habitat-official, Falcon and NavThinker are not "
-        "reimplemented (their rows show the paper's numbers only).",
+        "reciprocate, so it is far stronger here than in the paper. Habitat-official, Falcon and NavThinker are our "
+        "reductions trained by stage 05 (PPO point-nav, Falcon, NavThinker; the section \"Learned baselines\").",
     ]
     if planner_cfg is not None:
         p = planner_cfg
@@ -393,7 +397,7 @@ def read_inputs(root: Path, report_dir: Path, methods: tuple[str, ...]) -> Input
     for m in methods:
         read_metrics(root / "eval" / "final_position" / m / "metrics.json", "eval_position")
     if "social_wm" not in methods:
-        raise ArtifactError("eval.methods lacks social_wm: the report needs its closed-loop runs (stage 05)")
+        raise ArtifactError("eval.methods lacks social_wm: the report needs its closed-loop runs (stage 06)")
     return Inputs(stats, manifest, diagnostic, wm_path, cvae, run, load_ablations(root),
                   read_optional(root / "eval" / "planner_calibration.json"),
                   read_optional(report_dir / "bench_planner.json"))
@@ -553,6 +557,7 @@ def build_report(artifacts_root, report_dir, sim_cfg, eval_cfg, cfg: ReportConfi
     torch.set_num_threads(1)
     wm = load_world_model(inputs.wm_path)
     main_lines, main_metrics = main_results_tables(root, methods, transfer)
+    main_lines += ["### Learned baselines", ""] + rl_report.readme_lines(root, report_dir, main_metrics["home"])
     held, windows = None, []
     if cfg.qualitative_examples:                       # held-out latents for the nominal-vs-realizable figure
         if log:
@@ -592,7 +597,7 @@ def readme_lines(profile: str, root: Path, report_dir: Path, inputs: Inputs, wm,
     """The README's lines, section by section, in the paper's order."""
     fig_dir, abl, eff = report_dir / "figures", inputs.ablations, paper_numbers()["efficiency"]
     lines = [f"# Social-WM, reproduced: report (profile `{profile}`)", "",
-             "Generated by stage 08 (`stages/08_report.py`) from this profile's artifacts; every number below is read "
+             "Generated by stage 09 (`stages/09_report.py`) from this profile's artifacts; every number below is read "
              "from them at run time. The paper's published numbers (from `socialwm/report/paper_numbers.yaml`) are "
              f"always in a separate column group, right of the `{SEP}` column and headed `paper:`. They were measured "
              "in Habitat 3.0 on a different scale, so compare trends, not values.", ""]
