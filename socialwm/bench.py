@@ -64,11 +64,22 @@ def bench_sim(sim_cfg, size: int, steps: int, repeats: int, collect_cfg=None) ->
     return dict(size=size, steps_per_s=statistics.median(rates), runs=repeats, humans=cfg.humans.max_count)
 
 
+def _discrete_pursuit(follower, info, yaw_max: float) -> int:
+    """The route follower's command as one of the Discrete(4) actions: turn while the heading error is large,
+    else forward (stop when it would not move)."""
+    fwd, _, yaw = follower.act(info)
+    if abs(yaw) > 0.5 * yaw_max:
+        return 2 if yaw > 0 else 3
+    return 1 if fwd > 0.02 else 0
+
+
 def bench_rl_env(sim_cfg, rl_cfg, steps: int, repeats: int, size: int = 128) -> dict:
     """Steps/s on one core of the learned baselines' training env (depth row, no image; socialwm.rl.env.TrainEnv,
     one env, max humans) with the point-nav reward and with Falcon's (privileged targets included), against the
-    RGB env at size x size (SocialNavEnv, mode 'eval') on the same uniform random discrete actions and the same
-    episode resets, interleaved, median of `repeats` rounds."""
+    RGB env at size x size (SocialNavEnv, mode 'eval'), on the same two Discrete(4) action streams: `pursuit`
+    (the route follower's commands as discrete actions: episodes as a navigating policy plays them) and
+    `random` (uniform: short episodes, resets weigh more); interleaved, median of `repeats` rounds."""
+    from socialwm.baselines.route_follower import RouteFollower
     from socialwm.rl.env import TrainEnv, action_table, training_sim_config
     from socialwm.rl.rewards import falcon, habitat
     from socialwm.sim.env import SocialNavEnv
@@ -76,42 +87,55 @@ def bench_rl_env(sim_cfg, rl_cfg, steps: int, repeats: int, size: int = 128) -> 
     cfg = dataclasses.replace(sim_cfg, humans=dataclasses.replace(sim_cfg.humans, min_count=sim_cfg.humans.max_count))
     rgb_cfg = training_sim_config(dataclasses.replace(cfg, camera=dataclasses.replace(cfg.camera, width=size,
                                                                                       height=size)), 8)
-    table = action_table(cfg.robot)
-    rates = {"rgb": [], "ppo_pointnav": [], "falcon": []}
+    table, yaw_max = action_table(cfg.robot), cfg.robot.yaw_max_rad
+    rates = {(stream, env): [] for stream in ("pursuit", "random") for env in ("rgb", "ppo_pointnav", "falcon")}
     for r in range(repeats):
-        actions = np.random.default_rng(r).integers(0, 4, size=(steps, 1))
-        env, rng = SocialNavEnv(rgb_cfg, mode="eval"), np.random.default_rng(r)
-        env.reset(seed=r, options={"scene_index": int(rng.integers(8))})
-        t0 = time.perf_counter()
-        for a in actions:
-            _, _, term, trunc, _ = env.step(table[a[0]])
-            if term or trunc:
-                env.reset(options={"scene_index": int(rng.integers(8))})
-        rates["rgb"].append(steps / (time.perf_counter() - t0))
-        for row, fn in (("ppo_pointnav", habitat), ("falcon", falcon)):
-            env = TrainEnv(cfg, rl_cfg, 1, 8, seed=r, need_privileged=row == "falcon")
+        for stream in ("pursuit", "random"):
+            rand = np.random.default_rng(r).integers(0, 4, size=steps).tolist()
+            follower, rng = RouteFollower(cfg.robot), np.random.default_rng(r)
+            env = SocialNavEnv(rgb_cfg, mode="eval")
+            _, info = env.reset(seed=r, options={"scene_index": int(rng.integers(8))})
             t0 = time.perf_counter()
-            for a in actions:
-                env.step(a, fn)
-            rates[row].append(steps / (time.perf_counter() - t0))
+            for k in range(steps):
+                a = _discrete_pursuit(follower, info, yaw_max) if stream == "pursuit" else rand[k]
+                _, _, term, trunc, info = env.step(table[a])
+                if term or trunc:
+                    follower.reset()
+                    _, info = env.reset(options={"scene_index": int(rng.integers(8))})
+            rates[(stream, "rgb")].append(steps / (time.perf_counter() - t0))
+            for row, fn in (("ppo_pointnav", habitat), ("falcon", falcon)):
+                env = TrainEnv(cfg, rl_cfg, 1, 8, seed=r, need_privileged=row == "falcon")
+                follower, core = RouteFollower(cfg.robot), env.cores[0]
+                t0 = time.perf_counter()
+                for k in range(steps):
+                    if stream == "pursuit":
+                        a = _discrete_pursuit(follower, {"robot_pose": core.physics.pose, "route": core.route,
+                                                         "goal": core.goal}, yaw_max)
+                    else:
+                        a = rand[k]
+                    if env.step(np.array([a]), fn)[2][0]:
+                        follower.reset()
+                rates[(stream, row)].append(steps / (time.perf_counter() - t0))
     med = {k: statistics.median(v) for k, v in rates.items()}
-    return dict(size=size, rays=rl_cfg.depth_rays, runs=repeats, humans=cfg.humans.max_count,
-                rgb_steps_per_s=med["rgb"], ppo_pointnav_steps_per_s=med["ppo_pointnav"],
-                falcon_steps_per_s=med["falcon"], ratio_ppo_pointnav=med["ppo_pointnav"] / med["rgb"],
-                ratio_falcon=med["falcon"] / med["rgb"])
+    return dict(size=size, rays=rl_cfg.depth_rays, runs=repeats, humans=cfg.humans.max_count, steps=steps,
+                **{f"{s}_{e}_steps_per_s": v for (s, e), v in med.items()},
+                **{f"{s}_ratio_{e}": med[(s, e)] / med[(s, "rgb")] for (s, e) in med if e != "rgb"})
 
 
 def rl_env_section(r: dict) -> list[str]:
+    rows = []
+    for stream, what in (("pursuit", "route pursuit"), ("random", "uniform random")):
+        rows += [[what, f"RGB env {r['size']}x{r['size']}", f"{r[f'{stream}_rgb_steps_per_s']:.1f}", "1.00"],
+                 [what, "training env, point-nav reward", f"{r[f'{stream}_ppo_pointnav_steps_per_s']:.1f}",
+                  f"{r[f'{stream}_ratio_ppo_pointnav']:.2f}"],
+                 [what, "training env, Falcon reward + privileged targets", f"{r[f'{stream}_falcon_steps_per_s']:.1f}",
+                  f"{r[f'{stream}_ratio_falcon']:.2f}"]]
     return [f"## Learned baselines' training env (depth row of {r['rays']} rays, no image; {r['humans']} humans)", "",
-            f"One env on one core, the same uniform random Discrete(4) actions and resets as the RGB env at "
-            f"{r['size']}x{r['size']} (eval mode), interleaved, median of {r['runs']} rounds; goal: at least 3x the "
-            "RGB env.", "",
-            md_table(["env", "steps/s (one core)", "ratio to RGB"],
-                     [[f"RGB env {r['size']}x{r['size']}", f"{r['rgb_steps_per_s']:.1f}", "1.00"],
-                      ["training env, point-nav reward", f"{r['ppo_pointnav_steps_per_s']:.1f}",
-                       f"{r['ratio_ppo_pointnav']:.2f}"],
-                      ["training env, Falcon reward + privileged targets", f"{r['falcon_steps_per_s']:.1f}",
-                       f"{r['ratio_falcon']:.2f}"]]), ""]
+            f"One env on one core against the RGB env at {r['size']}x{r['size']} (eval mode) on the same Discrete(4) "
+            "action streams: route pursuit (the route follower's commands as discrete actions) and uniform random "
+            f"(short episodes, resets weigh more); {r['steps']} steps, interleaved, median of {r['runs']} rounds; "
+            "goal: at least 3x the RGB env.", "",
+            md_table(["actions", "env", "steps/s (one core)", "ratio to RGB"], rows), ""]
 
 
 def bench_encoders(enc_cfg, sizes: list[int]) -> list[dict]:
