@@ -176,17 +176,15 @@ class Trainer:
             finished, t_roll = [], time.perf_counter()
             for t in range(T):
                 with torch.no_grad():
-                    extra = None
-                    if self.dyn:
-                        scan, goal, prev = split_current(obs, cfg)
-                        h, z, _, _ = self.dyn.observe(h, z, prev, scan, goal, first)
-                        extra = self.dyn.feature(h)
+                    h, z, extra = self._observe(obs, h, z, first)
+                    if extra is not None:
                         extra_b[t] = extra
                     logits, value, _ = self.policy(obs, extra)
                     probs = torch.softmax(logits, dim=1)
                     action = torch.multinomial(probs, 1, generator=self.gen).squeeze(1)
                     logp = torch.log(probs.gather(1, action[:, None]).squeeze(1) + 1e-12)
                 if replay is not None:
+                    scan, goal, prev = split_current(obs, cfg)
                     pb = _priv_batch(env.priv, cfg.aux_humans)
                     replay.add(scan=scan.numpy(), goal=goal.numpy(), prev=prev.numpy(), reward_prev=reward_prev,
                                first=first.numpy(), pos=pb["pos"], mask=pb["mask"], future=pb["future"])
@@ -198,12 +196,8 @@ class Trainer:
                 for i, o in final_obs.items():      # bootstrap the truncated episodes on V(last observation)
                     with torch.no_grad():
                         ot = torch.from_numpy(o)[None]
-                        ex = None
-                        if self.dyn:
-                            s_, g_, p_ = split_current(ot, cfg)
-                            h1, _, _, _ = self.dyn.observe(h[i:i + 1], z[i:i + 1], p_, s_, g_,
-                                                           torch.zeros(1, dtype=torch.bool))
-                            ex = self.dyn.feature(h1)
+                        hi, zi = (None, None) if h is None else (h[i:i + 1], z[i:i + 1])
+                        ex = self._observe(ot, hi, zi, torch.zeros(1, dtype=torch.bool))[2]
                         rewards[i] += cfg.gamma * float(self.policy(ot, ex)[1])
                 rew_b[t] = torch.from_numpy(rewards)
                 done_b[t] = torch.from_numpy(done.astype(np.float32))
@@ -213,12 +207,7 @@ class Trainer:
                 self.global_step += n
             roll_s = time.perf_counter() - t_roll
             with torch.no_grad():
-                extra = None
-                if self.dyn:
-                    scan, goal, prev = split_current(obs, cfg)
-                    h1, _, _, _ = self.dyn.observe(h, z, prev, scan, goal, first)
-                    extra = self.dyn.feature(h1)
-                next_value = self.policy(obs, extra)[1]
+                next_value = self.policy(obs, self._observe(obs, h, z, first)[2])[1]
             adv = torch.zeros(T, n)
             last = torch.zeros(n)
             for t in reversed(range(T)):
@@ -252,6 +241,15 @@ class Trainer:
                 save_torch(ckpt, self.state())
         return {"complete": True, "truncated": truncated_run, "updates": self.update, "env_steps": self.global_step,
                 "train_s": round(self.train_s, 2)}
+
+    def _observe(self, obs: torch.Tensor, h, z, first: torch.Tensor):
+        """NavThinker's dynamics model after observing obs from state (h, z): the new (h, z) and the detached
+        feature the policy reads; (h, z, None) for the rows without one."""
+        if not self.dyn:
+            return h, z, None
+        scan, goal, prev = split_current(obs, self.cfg)
+        h, z, _, _ = self.dyn.observe(h, z, prev, scan, goal, first)
+        return h, z, self.dyn.feature(h)
 
     def _update(self, obs_b, extra_b, act_b, logp_b, val_b, adv, ret, priv_b) -> dict:
         cfg = self.cfg
