@@ -25,31 +25,22 @@ if TYPE_CHECKING:
 BANDS_M: tuple[tuple[float, float], ...] = ((0.0, 0.5), (0.5, 1.0), (1.0, 2.0))
 
 
-def cost_cosine_flat(z: torch.Tensor, z_goal: torch.Tensor) -> torch.Tensor:
-    """The planner's eq. 10 on one latent per view (`socialwm.planner.select.image_cost` at H = 1): minus
-    the cosine similarity of the token-flattened latents. z (P, M, D), z_goal (M, D) -> (P,)."""
-    from socialwm.planner.select import image_cost
+def _view_cost(kind: str) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
+    """The planner's image cost of `kind` (`socialwm.planner.select.image_cost`) on one latent per view,
+    as a chunk of one step: z (P, M, D), z_goal (M, D) -> (P,)."""
+    def cost(z: torch.Tensor, z_goal: torch.Tensor) -> torch.Tensor:
+        from socialwm.planner.select import image_cost
 
-    return image_cost(z[:, None], z_goal)
-
-
-def cost_cosine_token(z: torch.Tensor, z_goal: torch.Tensor) -> torch.Tensor:
-    """Minus the mean over the M tokens of each token's cosine similarity to the goal's same token."""
-    import torch.nn.functional as F
-
-    return -F.cosine_similarity(z, z_goal[None].expand_as(z), dim=-1).mean(dim=-1)
+        return image_cost(z[:, None], z_goal, kind)
+    return cost
 
 
-def cost_mse(z: torch.Tensor, z_goal: torch.Tensor) -> torch.Tensor:
-    """Mean squared difference over tokens and channels (the DINO-WM / LeWM goal cost)."""
-    return (z - z_goal[None]).pow(2).flatten(1).mean(dim=1)
-
-
-# name -> (latents (P, M, D), goal latent (M, D)) -> (P,) cost, lower = closer to the goal
+# name -> (latents (P, M, D), goal latent (M, D)) -> (P,) cost, lower = closer to the goal: eq. 10's cosine of the
+# token-flattened latents, the mean per-token cosine, the mean squared difference (DINO-WM / LeWM)
 COSTS: dict[str, Callable[[torch.Tensor, torch.Tensor], torch.Tensor]] = {
-    "cosine_flat": cost_cosine_flat,
-    "cosine_token": cost_cosine_token,
-    "mse": cost_mse,
+    "cosine_flat": _view_cost("cosine_max"),
+    "cosine_token": _view_cost("cosine_token_max"),
+    "mse": _view_cost("mse_last"),
 }
 
 
