@@ -218,13 +218,26 @@ eval:                      # stages 06 / 07: closed loop, no keep-out gate (docs
   episodes: 100            # fixed home test episodes (the stage-01 calibration's episodes)
   transfer_episodes: 100   # zero-shot transfer family, final_position (0 = skip)
   image_episodes: 0        # image goals (final_image, image_subgoal) on the first N home episodes (0 = all)
-  methods: [social_wm, astar, orca, ppo_pointnav, falcon, navthinker]
+  methods: [social_wm, social_wm_plus, astar, orca, ppo_pointnav, falcon, navthinker]  # social_wm_plus: ours (recovery below)
   subgoal_spacing_m: 1.0   # topological-memory node spacing along the reference route
   seed: 0
   workers: 0               # 0 = one process per CPU core
   batch_episodes: 1        # episodes per process stepped in lockstep (batched encoder / world model; 1 = one at a time)
   plot_episodes: 4
   progress: true
+  clearance_off: true      # also final_position (home) with sim.humans.robot_clearance_m 0: the report's pedestrian table
+  recovery:                # the social_wm_plus row: Social-WM + yield, back-off, route replanning (ours; docs/method.md)
+    window_steps: 40       # stuck: the geodesic distance to the goal dropped by < min_progress_m over this many steps
+    min_progress_m: 0.3
+    backoff_steps: 6       # then: move away from where it got stuck ...
+    hold_steps: 4          # ... and stand still for whoever holds the passage
+    replan: true           # a second detection within replan_radius_m: route around the passage ahead
+    replan_radius_m: 1.0
+    block_ahead_m: 0.8     # the blocked disc: this far ahead along the path ...
+    block_radius_m: 0.5    # ... of this radius
+    max_detour_m: 15.0     # a detour at most this much longer, else yield again
+    detour_steps: 150      # steps the detour is followed
+    primitives: true       # score the 5 fixed yield chunks (back off, step aside) beside the proposer's
   # image-goal diagnostics (stage 07 -> eval_image/diagnostics.json; docs/metrics.md)
   diag_radii_m: [0.5, 1.0]         # closest-approach SR radii (the headline SR stays at sim.episode.success_radius_m)
   diag_landscape_episodes: 1       # routes whose goal + diag_landscape_nodes nodes get a cost landscape (0 = none)

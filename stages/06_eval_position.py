@@ -5,6 +5,7 @@ Reads:  params.yaml sections `sim`, `encoder`, `world_model`, `planner`, `eval` 
         the val split of collect + encode_cache (to calibrate tau).
 Writes: artifacts/<profile>/eval/{final_position,position_subgoal}/<method>/{metrics.json, episodes.csv, episodes/},
         artifacts/<profile>/eval_transfer/final_position/<method>/... (zero-shot transfer family),
+        artifacts/<profile>/eval_clearance_off/final_position/<method>/... (pedestrians that do not stop short),
         artifacts/<profile>/eval_position/summary.json, reports/<profile>/eval_<goal>.md (+ figures).
 `--goal G` evaluates one goal setting only (what `make eval GOAL=G` runs).
 """
@@ -30,6 +31,9 @@ def main():  # guarded: the evaluation's worker processes (spawn) import this fi
         results = {goal: experiment.run_goal(setup, goal, "home", methods, tau) for goal in goals}
         if setup.eval.transfer_episodes and not run.extra_args.goal:
             results["transfer/final_position"] = experiment.run_goal(setup, "final_position", "transfer", methods, tau)
+        if setup.eval.clearance_off and run.extra_args.goal in (None, "final_position"):
+            results["clearance_off/final_position"] = experiment.run_goal(setup, "final_position", "home", methods, tau,
+                                                                          pedestrians="clearance_off")
         experiment.write_summary(run.out_dir / "summary.json", tau["tau"], results)
         social = results.get("final_position", {}).get("social_wm")
         astar = results.get("final_position", {}).get("astar")

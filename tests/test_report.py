@@ -16,6 +16,7 @@ from socialwm.config import load_params
 from socialwm.errors import ArtifactError
 from socialwm.report.collisions import collision_of
 from socialwm.report.config import ReportConfig
+from socialwm.report.eval import LABELS
 from socialwm.report.paper import paper_numbers
 from socialwm.report.readme import SEP, build_report
 
@@ -56,8 +57,9 @@ def build(root: Path, report_dir: Path, cfg: ReportConfig) -> str:
     return (report_dir / "README.md").read_text()
 
 
-def tables(text: str) -> dict[str, list[list[str]]]:
-    """{the heading above it: rows (header first) of cells} for every markdown table with a `‖` column."""
+def tables(text: str, sep_only: bool = True) -> dict[str, list[list[str]]]:
+    """{the heading above it: rows (header first) of cells} for every markdown table with a `‖` column
+    (every table when not sep_only)."""
     out, heading, rows = {}, None, []
     for line in text.splitlines() + [""]:
         if line.startswith("#"):
@@ -66,7 +68,7 @@ def tables(text: str) -> dict[str, list[list[str]]]:
             if not line.startswith("|---"):
                 rows.append([c.strip() for c in line.strip().strip("|").split("|")])
         elif rows:
-            if SEP in rows[0]:
+            if SEP in rows[0] or not sep_only:
                 out[heading] = rows
             rows = []
     return out
@@ -100,8 +102,9 @@ def test_the_tables_hold_the_numbers_of_the_metrics_files(tree, readme):
     transfer = tabs["Zero-shot transfer family (stands for Social-MP3D; never trained on)"]
     labels = {"social_wm": "Social-WM", "astar": "A*", "orca": "ORCA",
               "ppo_pointnav": "PPO point-nav (ours; paper row: Habitat-official)",
-              "falcon": "Falcon (ours; paper row: Falcon)", "navthinker": "NavThinker (ours; paper row: NavThinker)"}
-    assert {"ppo_pointnav", "falcon", "navthinker"} <= set(PARAMS["eval"].methods)
+              "falcon": "Falcon (ours; paper row: Falcon)", "navthinker": "NavThinker (ours; paper row: NavThinker)",
+              "social_wm_plus": "Social-WM+ (ours)"}
+    assert {"ppo_pointnav", "falcon", "navthinker", "social_wm_plus"} <= set(PARAMS["eval"].methods)
     for method in PARAMS["eval"].methods:
         for table, base in ((home, "eval"), (transfer, "eval_transfer")):
             m = json.loads((art / base / "final_position" / method / "metrics.json").read_text())
@@ -118,6 +121,34 @@ def test_the_tables_hold_the_numbers_of_the_metrics_files(tree, readme):
     diag = json.loads((art / "train_wm" / "diagnostic.json").read_text())
     res = row(tabs['Residual diagnostic (paper Table "residual")'], "All")
     assert res["AUROC"].startswith(f"{diag['auroc']['all']:.3f}")
+
+
+def test_the_pedestrian_table_sets_both_behaviours_of_every_method_side_by_side(tree, readme):
+    art, _ = tree
+    text, _ = readme
+    table = tables(text, sep_only=False)["Pedestrian behaviour"]
+    for method in PARAMS["eval"].methods:
+        base = json.loads((art / "eval" / "final_position" / method / "metrics.json").read_text())
+        off = json.loads((art / "eval_clearance_off" / "final_position" / method / "metrics.json").read_text())
+        r = row(table, LABELS[method])
+        assert r["H-Coll %"] == expected_rate(base, "H-Coll") and r["SR %"] == expected_rate(base, "SR")
+        assert r["H-Coll % (clearance 0)"] == expected_rate(off, "H-Coll")
+        assert r["SR % (clearance 0)"] == expected_rate(off, "SR")
+
+
+def test_timeouts_by_cause_add_up_to_the_timeouts_of_each_social_wm_row(tree, readme):
+    from socialwm.report.timeouts import CAUSE_LABELS
+
+    art, _ = tree
+    text, _ = readme
+    table = tables(text, sep_only=False)["Timeouts by cause"]
+    assert len(table) > 1
+    for r in (dict(zip(table[0], cells)) for cells in table[1:]):
+        assert int(r["timeouts"]) == sum(int(r[label]) for label in CAUSE_LABELS.values())
+        method = {"Social-WM": "social_wm", "Social-WM+ (ours)": "social_wm_plus"}[r["method"]]
+        base = "eval" if r["family"] == "home" else "eval_transfer"
+        m = json.loads((art / base / "final_position" / method / "metrics.json").read_text())
+        assert int(r["timeouts"]) == round(m["timeout"] * m["episodes"])
 
 
 def test_the_papers_numbers_sit_in_their_own_column_group(readme):
@@ -239,12 +270,10 @@ def test_the_collision_anatomy_counts_the_metrics_collisions(tree, readme):
     block = lines[first:first + next(i for i, ln in enumerate(lines[first:]) if not ln.startswith("|"))]
     cells = [[c.strip() for c in ln.strip().strip("|").split("|")] for ln in block if not ln.startswith("|---")]
     got = {r[0]: r for r in cells[1:]}
-    labels = {"social_wm": "Social-WM", "astar": "A*", "orca": "ORCA", "ppo_pointnav": "PPO point-nav (ours)",
-              "falcon": "Falcon (ours)", "navthinker": "NavThinker (ours)"}
     for method in PARAMS["eval"].methods:
         m = json.loads((art / "eval" / "final_position" / method / "metrics.json").read_text())
         n = round(m["H-Coll"] * m["episodes"])
-        r = got[labels[method]]
+        r = got[LABELS[method]]
         assert r[1] == str(m["episodes"]) and r[2].split()[0] == str(n), (method, r)
         assert int(r[3].split()[0]) + int(r[4].split()[0]) == n
 

@@ -7,10 +7,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from socialwm.eval.goals import GOALS
-from socialwm.planner.config import CEMConfig
+from socialwm.planner.config import CEMConfig, RecoveryConfig
 from socialwm.schema import check_bounds
 
-METHODS = ("social_wm", "astar", "orca", "ppo_pointnav", "falcon", "navthinker")
+METHODS = ("social_wm", "social_wm_plus", "astar", "orca", "ppo_pointnav", "falcon", "navthinker")
 RL_METHODS = ("ppo_pointnav", "falcon", "navthinker")   # trained by stage 05 (socialwm.rl)
 ABLATIONS = ("goals", "planners", "realizable_id", "latent")
 
@@ -28,7 +28,11 @@ class EvalConfig:
     length between topological-memory nodes; workers: processes (0 = one per core); batch_episodes:
     episodes each process steps in lockstep, batching the encoder and the world model across them
     (1 = one at a time; the logs equal the one-at-a-time ones up to float rounding; docs/method.md);
-    plot_episodes: episodes per method drawn in the report's top-down figure.
+    plot_episodes: episodes per method drawn in the report's top-down figure; recovery: the settings of
+    the `social_wm_plus` row (Social-WM with yield, back-off and route replanning; ours, not the paper's;
+    position goals only); clearance_off: stage 06 also plays final_position on the home episodes with
+    pedestrians that do not stop short of the robot (`sim.humans.robot_clearance_m` 0), for the report's
+    pedestrian-behaviour table.
 
     Image-goal diagnostics (stage 07, socialwm/eval/diagnostics.py; docs/metrics.md): diag_radii_m: the
     wider radii of the closest-approach SR (the headline SR keeps sim.episode.success_radius_m);
@@ -51,6 +55,8 @@ class EvalConfig:
     batch_episodes: int = field(default=1, metadata={"min": 1, "max": 256})
     plot_episodes: int = field(default=4, metadata={"min": 0, "max": 64})
     progress: bool = True
+    recovery: RecoveryConfig = field(default_factory=RecoveryConfig)
+    clearance_off: bool = True
     diag_radii_m: tuple[float, ...] = (0.5, 1.0)
     diag_landscape_episodes: int = field(default=1, metadata={"min": 0, "max": 10000})
     diag_landscape_nodes: int = field(default=1, metadata={"min": 0, "max": 1000})

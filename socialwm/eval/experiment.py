@@ -31,6 +31,7 @@ if TYPE_CHECKING:
     from socialwm.wm.config import WorldModelConfig
 
 TRANSFER_DIR = "eval_transfer"
+CLEARANCE_OFF_DIR = "eval_clearance_off"      # final_position, home, pedestrians without the robot clearance
 
 
 @dataclass(frozen=True)
@@ -108,10 +109,13 @@ def planner_tau(setup: EvalSetup) -> dict:
 def method_specs(setup: EvalSetup, methods, tau: float | None) -> list[MethodSpec]:
     specs = []
     for name in methods:
-        if name == "social_wm":
+        if name in ("social_wm", "social_wm_plus"):
             ck = checkpoints(setup.artifacts)
-            specs.append(MethodSpec("social_wm", dict(encoder_cfg=setup.encoder, planner_cfg=setup.planner,
-                                                       tau=tau, jpeg_quality=setup.jpeg_quality, **ck)))
+            kwargs = dict(encoder_cfg=setup.encoder, planner_cfg=setup.planner, tau=tau,
+                          jpeg_quality=setup.jpeg_quality, **ck)
+            if name == "social_wm_plus":            # ours: + yield, back-off and route replanning (position goals)
+                kwargs.update(name=name, recovery_cfg=setup.eval.recovery)
+            specs.append(MethodSpec(name, kwargs))
         elif name in RL_METHODS:
             specs.append(MethodSpec(name, dict(checkpoint=rl_checkpoint(setup.artifacts, name))))
         else:
@@ -130,15 +134,28 @@ def episodes_for(setup: EvalSetup, family: str, goal: str | None = None) -> list
     return episodes
 
 
-def run_goal(setup: EvalSetup, goal: str, family: str, methods: list[MethodSpec], tau: dict) -> dict[str, dict]:
+def clearance_off(sim: SimConfig) -> SimConfig:
+    """The env config whose pedestrians do not stop short of the robot (`humans.robot_clearance_m` 0): they
+    walk into a robot that stands still, as if it were not there."""
+    import dataclasses
+
+    return dataclasses.replace(sim, humans=dataclasses.replace(sim.humans, robot_clearance_m=0.0))
+
+
+def run_goal(setup: EvalSetup, goal: str, family: str, methods: list[MethodSpec], tau: dict,
+             pedestrians: str = "default") -> dict[str, dict]:
     """Evaluate every method on one goal setting and family; returns {method: metrics}. tau: `planner_tau`'s
-    result, for the report's text."""
+    result, for the report's text. pedestrians 'clearance_off': the same episodes with `clearance_off`'s
+    pedestrians, under artifacts/<p>/eval_clearance_off/ (home family)."""
     from socialwm.report.eval import write_eval_report
 
     ev, sim, planner = setup.eval, setup.sim, setup.planner
-    cfg = eval_sim_config(sim, family)
-    root = setup.artifacts / ("eval" if family == "home" else TRANSFER_DIR) / goal
-    episodes = episodes_for(setup, family, goal)
+    if pedestrians not in ("default", "clearance_off"):
+        raise ValueError(f"pedestrians must be 'default' or 'clearance_off', got {pedestrians!r}")
+    cfg = eval_sim_config(sim if pedestrians == "default" else clearance_off(sim), family)
+    base = "eval" if family == "home" else TRANSFER_DIR
+    root = setup.artifacts / (base if pedestrians == "default" else CLEARANCE_OFF_DIR) / goal
+    episodes = episodes_for(setup, family, goal)          # the same specs for both pedestrian behaviours
     results, dirs = {}, {}
     for method in methods:
         if goal in IMAGE_GOALS and method.name != "social_wm":
@@ -157,6 +174,8 @@ def run_goal(setup: EvalSetup, goal: str, family: str, methods: list[MethodSpec]
                 "planner": f"K={planner.candidates}, fallback {planner.fallback}"
                            + (f", {planner.position_distance} position cost" if goal not in IMAGE_GOALS else "")}
     name = f"eval_{goal}" if family == "home" else f"eval_transfer_{goal}"
+    if pedestrians != "default":
+        name, settings["pedestrians"] = f"eval_clearance_off_{goal}", "robot_clearance_m 0 (they do not stop short)"
     write_eval_report(setup.reports, goal, family, results, dirs, settings, ev.plot_episodes,
                       sim.episode.collision_dist_m, name=name, differences=differences(setup, len(episodes), tau))
     return results
@@ -180,6 +199,11 @@ def differences(setup: EvalSetup, n_episodes: int, tau: dict) -> list[str]:
         + (" (the paper's plain xy norm)" if planner.safety_metric == "xy" else
            " (each axis scaled by the ID head's predicted std; the paper uses the plain xy norm)")
         + f", tau = {tau['tau']:.3f} ({tau['rule']}), fallback '{planner.fallback}'.",
+        *(["Social-WM+ (ours, not in the paper): the Social-WM row's checkpoints, tau and CVAE, plus two candidates "
+           "per step that follow the map's geodesic route (the A* controller run forward, full and half speed; "
+           "through the same safety check), a no-progress detector that backs off and holds, and route "
+           "replanning around a passage that stays blocked (docs/method.md)."] if "social_wm_plus" in setup.eval.methods
+          else []),
         "Position goals' cost: " + ("the Euclidean distance to the (sub)goal, as the paper's eq. 9."
                                     if planner.position_distance == "euclidean" else
                                     "the geodesic distance to the (sub)goal on the scene's map (the map A* and ORCA "

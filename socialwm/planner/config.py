@@ -101,3 +101,32 @@ class CEMConfig:
             raise ValueError(f"CEMConfig.elites={self.elites}: must be <= samples={self.samples}")
         if self.min_std > self.init_std:
             raise ValueError(f"CEMConfig.min_std={self.min_std}: must be <= init_std={self.init_std}")
+
+
+@dataclass(frozen=True)
+class RecoveryConfig:
+    """The `social_wm_plus` row's yield, back-off and replanning (socialwm.planner.recovery; ours, not the
+    paper's). window_steps / min_progress_m: the robot is stuck when its geodesic distance to the goal
+    dropped by less than min_progress_m over the last window_steps; backoff_steps: steps then spent moving
+    away from where it got stuck; hold_steps: steps standing still after them; replan: a second detection
+    within replan_radius_m of an earlier one removes the map's nodes within block_radius_m of the path's
+    point block_ahead_m ahead and follows the geodesic field around them for detour_steps steps, if it is
+    at most max_detour_m longer; primitives: score the fixed yield chunks (back off, step aside) beside
+    the proposer's, selectable while backing off; route_candidates: score the map route follower's
+    chunk (full and half speed) beside the proposer's while planning normally."""
+
+    window_steps: int = field(default=40, metadata={"min": 2, "max": 10000})
+    min_progress_m: float = field(default=0.3, metadata={"min": 0.0, "max": 100.0})
+    backoff_steps: int = field(default=6, metadata={"min": 0, "max": 1000})
+    hold_steps: int = field(default=4, metadata={"min": 0, "max": 1000})
+    replan: bool = True
+    replan_radius_m: float = field(default=1.0, metadata={"min": 0.0, "max": 100.0})
+    block_ahead_m: float = field(default=0.8, metadata={"min": 0.0, "max": 20.0})
+    block_radius_m: float = field(default=0.5, metadata={"min": 0.05, "max": 20.0})
+    max_detour_m: float = field(default=15.0, metadata={"min": 0.0, "max": 1000.0})
+    detour_steps: int = field(default=150, metadata={"min": 1, "max": 100000})
+    primitives: bool = True
+    route_candidates: bool = True
+
+    def __post_init__(self):
+        check_bounds(self)

@@ -38,6 +38,7 @@ from socialwm.eval.policy import EpisodeContext
 from socialwm.planner.cem import CEMProposer
 from socialwm.planner.config import CEMConfig
 from socialwm.planner.imagine import imagine_candidates
+from socialwm.planner.recovery import BACKOFF, HOLD, Recovery
 from socialwm.planner.select import choose, image_cost, position_cost, safety_cost
 
 
@@ -91,6 +92,8 @@ class EpisodeState:
     log: dict = field(default_factory=lambda: {k: [] for k in ("c_safe_selected", "n_admissible", "fallback",
                                                                    "subgoal_index")})
     last_plan: dict | None = None
+    recovery: Any = None                                # socialwm.planner.recovery.RecoveryState (that row only)
+    step: int = 0
 
 
 class SocialWMPolicy:
@@ -101,7 +104,8 @@ class SocialWMPolicy:
 
     def __init__(self, wm, encoder, proposer, candidates: int, tau: float | None, fallback: str = "wait",
                  jpeg_quality: int | None = 95, name: str = "social_wm", safety_metric: str = "xy",
-                 position_distance: str = "euclidean", image_cost_kind: str = "cosine_max"):
+                 position_distance: str = "euclidean", image_cost_kind: str = "cosine_max", recovery_cfg=None,
+                 robot_cfg=None):
         if position_distance not in ("euclidean", "geodesic"):
             raise ValueError(f"position_distance must be 'euclidean' or 'geodesic', got {position_distance!r}")
         self.wm, self.encoder, self.proposer = wm.eval(), encoder, proposer
@@ -113,6 +117,12 @@ class SocialWMPolicy:
         self.dtype = wm.predictor.head.weight.dtype
         self.device = wm.predictor.head.weight.device
         self.state = None                      # the episode of reset / act
+        # the social_wm_plus row (socialwm.planner.recovery): route and yield chunks, the detector, yield modes
+        self.recovery = None
+        if recovery_cfg is not None:
+            if robot_cfg is None:
+                raise ValueError("the recovery's route and yield chunks need the robot's config (robot_cfg)")
+            self.recovery = Recovery(recovery_cfg, robot_cfg, wm.cfg.horizon_len)
 
     # ---- latents -----------------------------------------------------------------------------
     def _jpeg(self, rgb: np.ndarray) -> np.ndarray:
@@ -134,6 +144,12 @@ class SocialWMPolicy:
         """A new episode's state; its draws come from a generator seeded with the episode's seed."""
         rng = torch.Generator().manual_seed(int(ctx.spec.get("seed", 0)))
         state = EpisodeState(ctx, rng, self.proposer.start(rng))
+        if self.recovery is not None:
+            if GOAL_SETTINGS[ctx.goal_setting].target != "position":
+                raise ValueError(f"{self.name}: the recovery follows the geodesic distance to a position goal; "
+                                 f"goal setting {ctx.goal_setting!r} has none")
+            state.recovery = self.recovery.start(ctx)
+            state.log.update(recovery_mode=[])
         if "final" in ctx.goal_images:
             state.z_goal_final = self.encode_images(ctx.goal_images["final"][None])[0]
         if "nodes" in ctx.goal_images:
@@ -153,6 +169,11 @@ class SocialWMPolicy:
         node, target_xy = -1, ctx.goal_xy
         if goal.subgoals:
             node, target_xy = ctx.memory.subgoal(pose[:2])
+        rs = state.recovery
+        if rs is not None and rs.mode == BACKOFF:
+            return self.recovery.backoff_cost(rs, pose, chunks), node
+        if rs is not None and rs.detour is not None and state.step < rs.detour_until:
+            return position_cost(pose, chunks, ctx.goal_xy, rs.detour), node          # around the blocked passage
         if goal.target == "position":
             return position_cost(pose, chunks, target_xy, self._field(state, node, target_xy)), node
         z_goal = state.z_nodes[node] if goal.subgoals else state.z_goal_final
@@ -203,13 +224,24 @@ class SocialWMPolicy:
 
         chunks = self.proposer.propose_batch([s.proposal for s in states], z_now, torch.stack(a_pad), self.k, score)
         chunks = chunks.to(self.dtype)                                                       # (B, K, H, 3)
+        k_proposed = chunks.shape[1]
+        if self.recovery is not None and self.recovery.n_extra:                             # + route / yield chunks
+            extra = torch.stack([self.recovery.extra_chunks(s.recovery, s.step, p, s.ctx.goal_xy)
+                                 for s, p in zip(states, poses)])
+            chunks = torch.cat([chunks, extra.to(chunks)], dim=1)
+        k = chunks.shape[1]
         z_future = imagine(chunks)                                                           # (B, K, H, M, D)
-        c_safe = safety_cost(self.wm, z_now.repeat_interleave(self.k, dim=0), chunks.flatten(0, 1),
-                             z_future.flatten(0, 1), self.safety_metric).view(len(states), self.k)
+        c_safe = safety_cost(self.wm, z_now.repeat_interleave(k, dim=0), chunks.flatten(0, 1),
+                             z_future.flatten(0, 1), self.safety_metric).view(len(states), k)
         plans = []
         for i, (s, pose) in enumerate(zip(states, poses)):
             cost, node = self._task_cost(s, pose, chunks[i], z_future[i])
-            index, admissible = choose(c_safe[i], cost, self.tau, self.fallback)
+            c_choice = c_safe[i]
+            if s.recovery is not None:                       # the extra chunks the current mode may take
+                inf = torch.full_like(cost, float("inf"))
+                selectable = self.recovery.selectable(s.recovery, k_proposed).to(cost.device)
+                cost, c_choice = torch.where(selectable, cost, inf), torch.where(selectable, c_choice, inf)
+            index, admissible = choose(c_choice, cost, self.tau, self.fallback)
             plans.append({"chunks": chunks[i], "z_future": z_future[i], "c_safe": c_safe[i], "cost": cost,
                           "index": index, "admissible": admissible, "node": node})
         return plans
@@ -221,15 +253,21 @@ class SocialWMPolicy:
     def act_batch(self, states: list[EpisodeState], obs: list[dict], infos: list[dict]) -> list[np.ndarray]:
         """The nominal actions (fwd_m, lat_m, yaw_rad) of B episodes stepped together (infos unused)."""
         actions = []
-        for s, plan in zip(states, self.plan_batch(states, obs)):
+        for s, o, plan in zip(states, obs, self.plan_batch(states, obs)):
             s.last_plan, index = plan, plan["index"]
-            action = np.zeros(3) if index is None else plan["chunks"][index, 0].double().cpu().numpy()
+            rs = s.recovery
+            hold = rs is not None and rs.mode == HOLD           # stand still: let whoever held the passage pass
+            action = np.zeros(3) if index is None or hold else plan["chunks"][index, 0].double().cpu().numpy()
             s.a_hist.append(action.astype(np.float32))
             s.a_hist = s.a_hist[-self.history_len:]
             s.log["c_safe_selected"].append(float(plan["c_safe"][index]) if index is not None else float("nan"))
             s.log["n_admissible"].append(int(plan["admissible"].sum()))
             s.log["fallback"].append(index is None or not bool(plan["admissible"][index]))
             s.log["subgoal_index"].append(int(plan["node"]))
+            if rs is not None:
+                s.log["recovery_mode"].append(rs.mode)
+                self.recovery.update(rs, s.step, o["pose"], s.ctx.goal_field)
+            s.step += 1
             actions.append(action)
         return actions
 
@@ -239,11 +277,12 @@ class SocialWMPolicy:
 
 def build_social_wm(sim_cfg, encoder_cfg, wm_path: str, cvae_path: str, planner_cfg, tau: float | None,
                     jpeg_quality: int = 95, name: str = "social_wm", safety: bool = True, proposer: str = "cvae",
-                    cem_cfg=None, diffusion_path: str | None = None):
+                    cem_cfg=None, diffusion_path: str | None = None, recovery_cfg=None):
     """The Social-WM policy from its checkpoints (what the eval worker processes call).
 
     proposer: a name in PROPOSERS: 'cvae' (the default: the stage-04 CVAE), 'cem' (LeWM-style MPC with
-    `cem_cfg`) or 'diffusion' (the Diffusion Policy checkpoint at `diffusion_path`): the planners ablation."""
+    `cem_cfg`) or 'diffusion' (the Diffusion Policy checkpoint at `diffusion_path`): the planners ablation.
+    recovery_cfg: a RecoveryConfig for the social_wm_plus row (socialwm.planner.recovery), None = the paper's."""
     from socialwm.encoders.registry import make_encoder
     from socialwm.wm.model import load_world_model
 
@@ -259,4 +298,4 @@ def build_social_wm(sim_cfg, encoder_cfg, wm_path: str, cvae_path: str, planner_
     return SocialWMPolicy(wm, encoder, chunks, planner_cfg.candidates, tau if safety else None, planner_cfg.fallback,
                           jpeg_quality if planner_cfg.jpeg_roundtrip else None, name=name,
                           safety_metric=planner_cfg.safety_metric, position_distance=planner_cfg.position_distance,
-                          image_cost_kind=planner_cfg.image_cost)
+                          image_cost_kind=planner_cfg.image_cost, recovery_cfg=recovery_cfg, robot_cfg=sim_cfg.robot)

@@ -15,10 +15,11 @@ from socialwm.report.figures import md_table, plt, save_figure
 from socialwm.report.paper import paper_numbers
 
 RATES = ("SR", "SPL", "PSC", "H-Coll", "timeout")
-LABELS = {"social_wm": "Social-WM", "astar": "A*", "orca": "ORCA", "ppo_pointnav": "PPO point-nav (ours)",
-          "falcon": "Falcon (ours)", "navthinker": "NavThinker (ours)"}
-COLOURS = {"social_wm": "tab:red", "astar": "tab:blue", "orca": "tab:green", "ppo_pointnav": "tab:purple",
-           "falcon": "tab:orange", "navthinker": "tab:brown"}
+LABELS = {"social_wm": "Social-WM", "social_wm_plus": "Social-WM+ (ours)", "astar": "A*",
+          "orca": "ORCA", "ppo_pointnav": "PPO point-nav (ours)", "falcon": "Falcon (ours)",
+          "navthinker": "NavThinker (ours)"}
+COLOURS = {"social_wm": "tab:red", "social_wm_plus": "tab:pink", "astar": "tab:blue", "orca": "tab:green",
+           "ppo_pointnav": "tab:purple", "falcon": "tab:orange", "navthinker": "tab:brown"}
 
 
 def pct(x) -> str:
@@ -54,6 +55,25 @@ def results_table(results: dict[str, dict], goal: str, family: str) -> str:
         rows.append([LABELS.get(method, method), m["episodes"], *(rate_cell(m, k) for k in RATES),
                      f"{lat.get('median', 0):.1f} / {lat.get('p95', 0):.1f}", *ref])
     return md_table(header, rows)
+
+
+def recovery_line(run_dir) -> str:
+    """What the social_wm_plus row's recovery did, read from its episode logs (recovery_mode per step)."""
+    from socialwm.planner.recovery import BACKOFF, HOLD
+
+    modes = []
+    for path in sorted(Path(run_dir, "episodes").glob("*.npz")):
+        with np.load(path, allow_pickle=False) as z:
+            if "recovery_mode" in z.files:
+                modes.append(z["recovery_mode"])
+    if not modes:
+        return "Social-WM+ (ours): no recovery log in its episodes."
+    steps = np.concatenate(modes)
+    fired = np.mean([bool((m == BACKOFF).any()) for m in modes])
+    backed, held = 100 * np.mean(steps == BACKOFF), 100 * np.mean(steps == HOLD)
+    return (f"Social-WM+ (ours: route candidates, yield, replan): its no-progress detector fired in "
+            f"{100 * fired:.0f}% of the {len(modes)} episodes; {backed:.1f}% of its steps backed off and "
+            f"{held:.1f}% held still for a pedestrian to pass (docs/method.md, \"Social-WM+\").")
 
 
 def load_log(path) -> dict:
@@ -130,9 +150,12 @@ def write_eval_report(report_dir, goal: str, family: str, results: dict[str, dic
              ") are in the right-hand column group for reference only: a different simulator, scenes, "
              "encoder and scale, so the two groups are not directly comparable.", "",
              results_table(results, goal, family), ""]
-    if "social_wm" in results and "fallback_rate" in results["social_wm"]:
-        lines += [f"Social-WM waited (no admissible candidate) at {100 * results['social_wm']['fallback_rate']:.1f}% "
-                  f"of its steps on average.", ""]
+    for method in ("social_wm", "social_wm_plus"):
+        if method in results and "fallback_rate" in results[method]:
+            lines += [f"{LABELS[method]} had no admissible candidate at {100 * results[method]['fallback_rate']:.1f}% "
+                      "of its steps on average.", ""]
+    if "social_wm_plus" in eval_dirs:
+        lines += [recovery_line(eval_dirs["social_wm_plus"]), ""]
     lines += ["Latency: per planning step, observation encoding included, measured inside the evaluation workers "
               "(one thread each, all cores busy); `make bench` measures it on an idle machine.", ""]
     if plot_episodes:

@@ -29,6 +29,7 @@ STAGES = {name: f"{i:02d} (`make {name}`)" for i, name in enumerate(STAGE_SECTIO
 GOALS = {g.name: g.label for g in SETTINGS}
 GOAL_STAGE = {g.name: g.stage for g in SETTINGS}
 OURS_FOR_PAPER = {"habitat_official": "ppo_pointnav"}   # the paper's row -> ours, where the names differ
+EXTENSION_ROWS = ("social_wm_plus",)                   # our rows beyond the paper's methods
 PAPER_MAIN_ROWS = {"astar": "A*", "orca": "ORCA", "habitat_official": "Habitat-official", "falcon": "Falcon",
                    "navthinker": "NavThinker", "social_wm": "Social-WM"}
 ID_ROWS = {"Latent WM": ("✗", "✗"), "+ Realizable ID": ("✓", "✗"), "Social-WM": ("✓", "✓")}
@@ -149,6 +150,10 @@ def main_results_tables(root: Path, methods: tuple[str, ...], transfer: bool) ->
             label = name if ours_key in ("astar", "orca", "social_wm") else \
                 f"{LABELS[ours_key].removesuffix(' (ours)')} (ours; paper row: {name})"
             rows.append(([label], ours, paper_cells(pn[group][key])))
+        for key in EXTENSION_ROWS:                         # ours beyond the paper: no paper row
+            if key in metrics:
+                m = metrics[key]
+                rows.append(([LABELS[key]], [m["episodes"], *(rate_cell(m, k) for k in RATES)], ["-"] * len(cols)))
         title = ("Home family (stands for Social-HM3D; test split)" if family == "home"
                  else "Zero-shot transfer family (stands for Social-MP3D; never trained on)")
         lines += [f"### {title}", "",
@@ -157,6 +162,28 @@ def main_results_tables(root: Path, methods: tuple[str, ...], transfer: bool) ->
                   "for reference only.", "",
                   compare_table(["method"], ours_cols, cols, rows), ""]
     return lines, used
+
+
+def pedestrian_section(root: Path, methods: tuple[str, ...], clearance_m: float) -> list[str]:
+    """Every method on final_position (home) with the default pedestrians and with pedestrians that do not
+    stop short of the robot (stage 06's `eval.clearance_off` run), the same episodes."""
+    from socialwm.eval.experiment import CLEARANCE_OFF_DIR
+
+    rows = []
+    for m in methods:
+        base = read_optional(root / "eval" / "final_position" / m / "metrics.json")
+        off = read_optional(root / CLEARANCE_OFF_DIR / "final_position" / m / "metrics.json")
+        if base and off:
+            rows.append([LABELS.get(m, m), base["episodes"], *(rate_cell(base, k) for k in ("SR", "H-Coll", "timeout")),
+                         *(rate_cell(off, k) for k in ("SR", "H-Coll", "timeout"))])
+    if not rows:
+        return []
+    return ["### Pedestrian behaviour", "",
+            f"Final position, home family, the same episodes, ours only. First our default pedestrians, which stop "
+            f"{clearance_m:.2f} m short of the robot (`sim.humans.robot_clearance_m`); then (clearance 0) pedestrians "
+            "that do not, so a robot that only waits is walked into. 95% bootstrap intervals.", "",
+            md_table(["method", "episodes", "SR %", "H-Coll %", "timeout %", "SR % (clearance 0)",
+                      "H-Coll % (clearance 0)", "timeout % (clearance 0)"], rows), ""]
 
 
 def goal_table(root: Path, abl: dict | None) -> list[str]:
@@ -483,6 +510,28 @@ def failure_section(eval_dir: Path, sim_cfg, cfg: ReportConfig, fig_dir: Path,
             f"![failure case](figures/{name})", ""], fail_id
 
 
+def timeout_section(root: Path, methods: tuple[str, ...], transfer: bool) -> list[str]:
+    """The final-position timeouts of the Social-WM rows by cause (socialwm.report.timeouts), per family."""
+    from socialwm.report.timeouts import CAUSE_LABELS, CAUSES, timeout_counts
+
+    rows = []
+    for family, base in (("home", "eval"), ("transfer", "eval_transfer")):
+        if family == "transfer" and not transfer:
+            continue
+        for m in ("social_wm", *EXTENSION_ROWS):
+            run = root / base / "final_position" / m
+            if m in methods and (run / "episodes").is_dir():
+                c = timeout_counts(run)
+                rows.append([family, LABELS[m], c["episodes"], c["timeouts"], *(c[k] for k in CAUSES)])
+    if not rows:
+        return []
+    return ["### Timeouts by cause", "",
+            "Final-position timeouts, classified from the episode logs (the evaluator's pedestrian positions; "
+            "docs/metrics.md): a standoff is a stand-still of 20+ steps with a pedestrian within 1.5 m; "
+            "'no admissible' is 30%+ of the steps without an admissible candidate and no such standoff.", "",
+            md_table(["family", "method", "episodes", "timeouts", *(CAUSE_LABELS[k] for k in CAUSES)], rows), ""]
+
+
 def episode_videos(eval_dirs: dict[str, Path], methods: tuple[str, ...], eid: str, fail_id: str | None, sim_cfg,
                    cfg: ReportConfig, vid_dir: Path, written: list[str]) -> list[dict]:
     """Up to cfg.videos GIFs: the comparison episode by Social-WM and by A*, the failure case, then the
@@ -557,6 +606,7 @@ def build_report(artifacts_root, report_dir, sim_cfg, eval_cfg, cfg: ReportConfi
     torch.set_num_threads(1)
     wm = load_world_model(inputs.wm_path)
     main_lines, main_metrics = main_results_tables(root, methods, transfer)
+    main_lines += pedestrian_section(root, methods, sim_cfg.humans.robot_clearance_m)
     main_lines += ["### Learned baselines", ""] + rl_report.readme_lines(root, report_dir, main_metrics["home"])
     held, windows = None, []
     if cfg.qualitative_examples:                       # held-out latents for the nominal-vs-realizable figure
@@ -573,7 +623,7 @@ def build_report(artifacts_root, report_dir, sim_cfg, eval_cfg, cfg: ReportConfi
     lines, eid = comparison_section(eval_dirs, sim_cfg, cfg, fig_dir, written)
     qual_lines += lines
     lines, fail_id = failure_section(eval_dirs["social_wm"], sim_cfg, cfg, fig_dir, written)
-    qual_lines += lines
+    qual_lines += lines + timeout_section(root, methods, transfer)
     videos = episode_videos(eval_dirs, methods, eid, fail_id, sim_cfg, cfg, report_dir / "videos", written)
     lat_name = q.latency_figure(latency_groups(inputs, main_metrics["home"]), fig_dir / "report_latency.png",
                                 cfg.figure_dpi)
