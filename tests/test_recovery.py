@@ -12,6 +12,7 @@ import math
 import numpy as np
 import pytest
 import torch
+from test_planner import FakeEncoder  # the planner tests' stand-in encoder (M = 1 token)
 
 from socialwm.eval.policy import EpisodeContext
 from socialwm.planner.config import RecoveryConfig
@@ -94,14 +95,6 @@ class CorridorWorld:
 
     def residual(self, a, z_t, z_next):
         return (a[..., 0] - (z_next - z_t)[..., 0, 0]).abs() / 0.175
-
-
-class FakeEncoder:
-    def preprocess(self, frames):
-        return torch.zeros(len(frames), 3, 8, 8)
-
-    def __call__(self, x):
-        return torch.zeros(x.shape[0], M, 5)
 
 
 class StraightProposer:
