@@ -11,6 +11,7 @@ Layout (docs/artifacts.md):
 """
 from __future__ import annotations
 
+import dataclasses
 import logging
 from dataclasses import dataclass
 from pathlib import Path
@@ -113,7 +114,7 @@ def method_specs(setup: EvalSetup, methods, tau: float | None) -> list[MethodSpe
             ck = checkpoints(setup.artifacts)
             kwargs = dict(encoder_cfg=setup.encoder, planner_cfg=setup.planner, tau=tau,
                           jpeg_quality=setup.jpeg_quality, **ck)
-            if name == "social_wm_plus":            # ours: + yield, back-off and route replanning (position goals)
+            if name == "social_wm_plus":            # ours: + route candidates, yield, replanning (position goals)
                 kwargs.update(name=name, recovery_cfg=setup.eval.recovery)
             specs.append(MethodSpec(name, kwargs))
         elif name in RL_METHODS:
@@ -137,8 +138,6 @@ def episodes_for(setup: EvalSetup, family: str, goal: str | None = None) -> list
 def clearance_off(sim: SimConfig) -> SimConfig:
     """The env config whose pedestrians do not stop short of the robot (`humans.robot_clearance_m` 0): they
     walk into a robot that stands still, as if it were not there."""
-    import dataclasses
-
     return dataclasses.replace(sim, humans=dataclasses.replace(sim.humans, robot_clearance_m=0.0))
 
 
