@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pytest
 import torch
-from test_planner import FakeEncoder  # the planner tests' stand-in encoder (M = 1 token)
+from test_planner import FakeEncoder, LineWorld  # the planner tests' stand-ins (M = 1 token)
 
 from socialwm.eval.policy import EpisodeContext
 from socialwm.planner.config import RecoveryConfig
@@ -67,24 +67,16 @@ class Standoff:
             self.ped = self.route.pop(0) if n <= 0.25 else self.ped + 0.25 * d / n
 
 
-class CorridorWorld:
-    """A fake world model: a latent = distance travelled; forward motion while the standoff blocks is
-    imagined as not happening, and the inverse dynamics reads the motion back (residual = the gap)."""
+class CorridorWorld(LineWorld):
+    """The planner tests' fake world model on a line (latent = distance travelled, the inverse dynamics
+    reads the motion back), where forward motion is imagined as not happening while the standoff blocks."""
 
-    class cfg:
-        history_len = 2
+    class cfg(LineWorld.cfg):
         horizon_len = H
 
     def __init__(self, world: Standoff):
+        super().__init__()
         self.world = world
-        self.predictor = torch.nn.Module()
-        self.predictor.head = torch.nn.Linear(1, 1)
-
-    def eval(self):
-        return self
-
-    def encode(self, tokens):
-        return torch.zeros(tokens.shape[0], M, D)
 
     def rollout(self, z_ctx, a_ctx, a_future):
         fwd = a_future[..., 0]
@@ -92,9 +84,6 @@ class CorridorWorld:
         z = torch.zeros(a_future.shape[0], a_future.shape[1], M, D)
         z[..., 0, 0] = z_ctx[:, -1:, 0, 0] + torch.cumsum(realized, dim=1)
         return z
-
-    def residual(self, a, z_t, z_next):
-        return (a[..., 0] - (z_next - z_t)[..., 0, 0]).abs() / 0.175
 
 
 class StraightProposer:
