@@ -58,7 +58,10 @@ class RecoveryState:
     detections: int = 0
     replans: int = 0
     follower: object = None                           # the route follower of the route chunks
-    follower_route: object = None                     # the route it follows ((P, 2), the detour's while it holds)
+
+    def detour_at(self, step: int):
+        """The detour field while it holds at `step`, else None."""
+        return self.detour if self.detour is not None and step < self.detour_until else None
 
 
 def primitives(robot_cfg, horizon: int) -> torch.Tensor:
@@ -96,14 +99,13 @@ def blocked_field(field_, robot_xy, block_ahead_m: float, block_radius_m: float)
     from socialwm.sim.geodesic import Field
 
     grid = field_.grid
-    node = grid.node(robot_xy)
+    start = node = grid.node(robot_xy)
     walked, point = 0.0, grid.node_xy[node]
     while walked < block_ahead_m and node != field_.source_node and field_.pred[node] >= 0:
         nxt = int(field_.pred[node])
         walked += float(np.hypot(*(grid.node_xy[nxt] - grid.node_xy[node])))
         node, point = nxt, grid.node_xy[nxt]
     near = np.hypot(*(grid.node_xy - point).T) < block_radius_m
-    start = grid.node(robot_xy)
     if near[start] or near[field_.source_node]:
         return None, point
     keep = sp.diags((~near).astype(np.float64))
@@ -133,7 +135,7 @@ class Recovery:
         rs = RecoveryState()
         if self.cfg.route_candidates:
             rs.base_route = np.asarray(ctx.route, np.float64).reshape(-1, 2)
-            rs.follower, rs.follower_route = RouteFollower(self.robot_cfg), rs.base_route
+            rs.follower = RouteFollower(self.robot_cfg)
         return rs
 
     def route_chunks(self, rs: RecoveryState, step: int, pose, goal_xy) -> torch.Tensor:
@@ -141,11 +143,8 @@ class Recovery:
         at full speed and with the translation halved."""
         import copy
 
-        if rs.detour is not None and step < rs.detour_until and rs.follower_route is not rs.detour_route:
-            rs.follower_route = rs.detour_route                      # a new route: the follower starts on it
-        elif (rs.detour is None or step >= rs.detour_until) and rs.follower_route is not rs.base_route:
-            rs.follower_route = rs.base_route
-        info = {"robot_pose": np.asarray(pose, np.float64), "route": rs.follower_route, "goal": goal_xy}
+        route = rs.base_route if rs.detour_at(step) is None else rs.detour_route   # a new route restarts the follower
+        info = {"robot_pose": np.asarray(pose, np.float64), "route": route, "goal": goal_xy}
         actions = [np.asarray(rs.follower.act(info), np.float64)]  # advances the follower along its route
         ghost, p = copy.deepcopy(rs.follower), integrate_pose(pose, actions[0])
         for _ in range(self.horizon - 1):
@@ -172,7 +171,8 @@ class Recovery:
 
     def field(self, rs: RecoveryState, step: int, default):
         """The position field the robot follows now: the detour while it holds, else `default`."""
-        return rs.detour if rs.detour is not None and step < rs.detour_until else default
+        detour = rs.detour_at(step)
+        return default if detour is None else detour
 
     def backoff_cost(self, rs: RecoveryState, pose, chunks: torch.Tensor) -> torch.Tensor:
         """(K,): minus the distance [m] of each chunk's end from the last point where the robot got stuck."""

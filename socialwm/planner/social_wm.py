@@ -172,8 +172,8 @@ class SocialWMPolicy:
         rs = state.recovery
         if rs is not None and rs.mode == BACKOFF:
             return self.recovery.backoff_cost(rs, pose, chunks), node
-        if rs is not None and rs.detour is not None and state.step < rs.detour_until:
-            return position_cost(pose, chunks, ctx.goal_xy, rs.detour), node          # around the blocked passage
+        if rs is not None and rs.detour_at(state.step) is not None:                     # around the blocked passage
+            return position_cost(pose, chunks, ctx.goal_xy, rs.detour), node
         if goal.target == "position":
             return position_cost(pose, chunks, target_xy, self._field(state, node, target_xy)), node
         z_goal = state.z_nodes[node] if goal.subgoals else state.z_goal_final
