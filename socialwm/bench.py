@@ -73,12 +73,15 @@ def _discrete_pursuit(follower, info, yaw_max: float) -> int:
     return 1 if fwd > 0.02 else 0
 
 
-def bench_rl_env(sim_cfg, rl_cfg, steps: int, repeats: int, size: int = 128) -> dict:
+def bench_rl_env(sim_cfg, rl_cfg, steps: int, repeats: int, size: int = 128, lockstep: int = 16) -> dict:
     """Steps/s on one core of the learned baselines' training env (depth row, no image; socialwm.rl.env.TrainEnv,
     one env, max humans) with the point-nav reward and with Falcon's (privileged targets included), against the
     RGB env at size x size (SocialNavEnv, mode 'eval'), on the same two Discrete(4) action streams: `pursuit`
     (the route follower's commands as discrete actions: episodes as a navigating policy plays them) and
-    `random` (uniform: short episodes, resets weigh more); interleaved, median of `repeats` rounds."""
+    `random` (uniform: short episodes, resets weigh more); interleaved, median of `repeats` rounds.
+
+    The training env is timed twice: one env, and `lockstep` envs stepped together as stage 05 trains them
+    (train_rl.envs; one ray cast serves them all), as env steps per second in total."""
     from socialwm.baselines.route_follower import RouteFollower
     from socialwm.rl.env import TrainEnv, action_table, training_sim_config
     from socialwm.rl.rewards import falcon, habitat
@@ -88,7 +91,8 @@ def bench_rl_env(sim_cfg, rl_cfg, steps: int, repeats: int, size: int = 128) -> 
     rgb_cfg = training_sim_config(dataclasses.replace(cfg, camera=dataclasses.replace(cfg.camera, width=size,
                                                                                       height=size)), 8)
     table, yaw_max = action_table(cfg.robot), cfg.robot.yaw_max_rad
-    rates = {(stream, env): [] for stream in ("pursuit", "random") for env in ("rgb", "ppo_pointnav", "falcon")}
+    envs = ("rgb", "ppo_pointnav", "falcon", "ppo_pointnav_lockstep", "falcon_lockstep")
+    rates = {(stream, env): [] for stream in ("pursuit", "random") for env in envs}
     for r in range(repeats):
         for stream in ("pursuit", "random"):
             rand = np.random.default_rng(r).integers(0, 4, size=steps).tolist()
@@ -104,22 +108,36 @@ def bench_rl_env(sim_cfg, rl_cfg, steps: int, repeats: int, size: int = 128) -> 
                     _, info = env.reset(options={"scene_index": int(rng.integers(8))})
             rates[(stream, "rgb")].append(steps / (time.perf_counter() - t0))
             for row, fn in (("ppo_pointnav", habitat), ("falcon", falcon)):
-                env = TrainEnv(cfg, rl_cfg, 1, 8, seed=r, need_privileged=row == "falcon")
-                follower, core = RouteFollower(cfg.robot), env.cores[0]
-                t0 = time.perf_counter()
-                for k in range(steps):
-                    if stream == "pursuit":
-                        a = _discrete_pursuit(follower, {"robot_pose": core.physics.pose, "route": core.route,
-                                                         "goal": core.goal}, yaw_max)
-                    else:
-                        a = rand[k]
-                    if env.step(np.array([a]), fn)[2][0]:
-                        follower.reset()
-                rates[(stream, row)].append(steps / (time.perf_counter() - t0))
+                for n in (1, lockstep):
+                    key = row if n == 1 else f"{row}_lockstep"
+                    rates[(stream, key)].append(_time_train_env(TrainEnv(cfg, rl_cfg, n, 8, seed=r,
+                                                                         need_privileged=row == "falcon"),
+                                                                fn, stream, steps, r, yaw_max))
     med = {k: statistics.median(v) for k, v in rates.items()}
     return dict(size=size, rays=rl_cfg.depth_rays, runs=repeats, humans=cfg.humans.max_count, steps=steps,
+                lockstep=lockstep,
                 **{f"{s}_{e}_steps_per_s": v for (s, e), v in med.items()},
                 **{f"{s}_ratio_{e}": med[(s, e)] / med[(s, "rgb")] for (s, e) in med if e != "rgb"})
+
+
+def _time_train_env(env, reward_fn, stream: str, steps: int, seed: int, yaw_max: float) -> float:
+    """Env steps per second (all of `env`'s envs together) over about `steps` env steps of one action stream."""
+    from socialwm.baselines.route_follower import RouteFollower
+
+    n = env.n
+    followers = [RouteFollower(env.sim_cfg.robot) for _ in range(n)]
+    rand = np.random.default_rng(seed).integers(0, 4, size=(max(1, steps // n), n))
+    t0 = time.perf_counter()
+    for k in range(len(rand)):
+        if stream == "pursuit":
+            a = np.array([_discrete_pursuit(f, {"robot_pose": c.physics.pose, "route": c.route, "goal": c.goal},
+                                            yaw_max) for f, c in zip(followers, env.cores)])
+        else:
+            a = rand[k]
+        done = env.step(a, reward_fn)[2]
+        for i in np.flatnonzero(done).tolist():
+            followers[i].reset()
+    return rand.size / (time.perf_counter() - t0)
 
 
 def rl_env_section(r: dict) -> list[str]:
@@ -130,9 +148,15 @@ def rl_env_section(r: dict) -> list[str]:
                   f"{r[f'{stream}_ratio_ppo_pointnav']:.2f}"],
                  [what, "training env, Falcon reward + privileged targets", f"{r[f'{stream}_falcon_steps_per_s']:.1f}",
                   f"{r[f'{stream}_ratio_falcon']:.2f}"]]
+        if f"{stream}_ppo_pointnav_lockstep_steps_per_s" in r:
+            rows += [[what, f"training env x {r['lockstep']} in lockstep (as stage 05), {name}",
+                      f"{r[f'{stream}_{row}_lockstep_steps_per_s']:.1f}", f"{r[f'{stream}_ratio_{row}_lockstep']:.2f}"]
+                     for row, name in (("ppo_pointnav", "point-nav reward"),
+                                       ("falcon", "Falcon reward + privileged targets"))]
     return [f"## Learned baselines' training env (depth row of {r['rays']} rays, no image; {r['humans']} humans)", "",
-            f"One env on one core against the RGB env at {r['size']}x{r['size']} (eval mode) on the same Discrete(4) "
-            "action streams: route pursuit (the route follower's commands as discrete actions) and uniform random "
+            f"One env, and {r.get('lockstep', 1)} stepped together as stage 05 trains them (env steps/s in total), "
+            f"on one core against the RGB env at {r['size']}x{r['size']} (eval mode) on the same Discrete(4) action "
+            "streams: route pursuit (the route follower's commands as discrete actions) and uniform random "
             f"(short episodes, resets weigh more); {r['steps']} steps, interleaved, median of {r['runs']} rounds; "
             "goal: at least 3x the RGB env.", "",
             md_table(["actions", "env", "steps/s (one core)", "ratio to RGB"], rows), ""]
@@ -374,7 +398,7 @@ def main(argv=None):
 
     sim_rows = [bench_sim(sim_cfg, s, args.steps, args.repeats) for s in sizes]
     coll_224 = bench_sim(sim_cfg, 224, args.steps, args.repeats, collect_cfg=collect_cfg)
-    rl_env = bench_rl_env(sim_cfg, params["rl"], args.steps, args.repeats)
+    rl_env = bench_rl_env(sim_cfg, params["rl"], args.steps, args.repeats, lockstep=params["train_rl"].envs)
     projected_h = PAPER_TRANSITIONS / (coll_224["steps_per_s"] * min(cores, 2)) / 3600
 
     enc_rows = []

@@ -135,6 +135,37 @@ def test_the_scan_is_the_depth_images_horizon_row():
             break
 
 
+def test_one_ray_cast_for_all_envs_equals_one_per_env():
+    """The lockstep envs' batched ray cast is the per-robot depth_scan bit for bit, including robots with no
+    walls in view, no pedestrians or nothing at all in range; and TrainEnv's observations are made of it."""
+    from socialwm.sim.render import depth_scan, depth_scan_batch, ray_offsets
+    from socialwm.sim.scene import make_scene
+
+    xc = ray_offsets(32, 90.0)
+    rng = np.random.default_rng(0)
+    scenes = [make_scene("home", "train", i).walls for i in range(3)] + [make_scene("transfer", "train", 0).walls]
+    walls, poses, humans = [], [], []
+    for k in range(24):
+        w = scenes[k % 4] if k % 5 else np.zeros((0, 2, 2))
+        pts = np.asarray(w).reshape(-1, 2)
+        x, y = rng.uniform(pts.min(0), pts.max(0)) if len(pts) else rng.uniform(0, 5, 2)
+        walls.append(w)
+        poses.append(np.array([x, y, rng.uniform(-np.pi, np.pi)]))
+        humans.append(rng.uniform(-3, 3, (int(rng.integers(0, 4)), 2)) + (x, y) if k % 3 else np.zeros((0, 2)))
+    poses[0] = np.array([1e3, 1e3, 0.0])                                     # everything behind or out of range
+    batch = depth_scan_batch(walls, poses, humans, xc, 10.0, 0.3)
+    single = np.stack([depth_scan(w, p, h, xc, 10.0, 0.3) for w, p, h in zip(walls, poses, humans)])
+    assert np.array_equal(batch, single)
+    assert (single < 10.0).any() and (single == 10.0).all(1).any()         # hits, and a robot that sees nothing
+    sim = SimConfig(n_scenes=4)
+    env = TrainEnv(sim, load_params(ROOT / "params.yaml", "test")["rl"], 3, 2, seed=0)
+    for _ in range(4):
+        env.step(np.array([1, 2, 1]), R.habitat)
+        for i, core in enumerate(env.cores):
+            assert np.array_equal(env.last_scan[i], env.sensor.scan(core.scene.walls, core.physics.pose,
+                                                                    core.humans))
+
+
 def test_actions_map_into_the_bounds():
     for robot in (RobotConfig(), RobotConfig(fwd_max_m=0.1, yaw_max_rad=0.2, fwd_min_m=0.0, lat_max_m=0.0)):
         table = action_table(robot)

@@ -28,7 +28,7 @@ import numpy as np
 from socialwm.rl.config import RLConfig
 from socialwm.sim.config import SimConfig
 from socialwm.sim.env import SocialNavCore
-from socialwm.sim.render import depth_scan, ray_offsets
+from socialwm.sim.render import depth_scan, depth_scan_batch, ray_offsets
 
 ACTIONS = ("stop", "forward", "turn_left", "turn_right")
 FUTURE_PENALTY_POINTS = 5          # Falcon's path penalty looks 5 points ahead on each human's path
@@ -56,6 +56,11 @@ class DepthSensor:
     def scan(self, walls, robot_pose, humans_xy) -> np.ndarray:
         """(R,) float32 in [0, 1]."""
         d = depth_scan(walls, robot_pose, humans_xy, self.xc, self.max_m, self.human_radius_m)
+        return d * np.float32(1.0 / self.max_m)
+
+    def scan_batch(self, walls_list, robot_poses, humans_list) -> np.ndarray:
+        """(n, R): row i equals scan(walls_list[i], robot_poses[i], humans_list[i]) exactly, in one ray cast."""
+        d = depth_scan_batch(walls_list, robot_poses, humans_list, self.xc, self.max_m, self.human_radius_m)
         return d * np.float32(1.0 / self.max_m)
 
 
@@ -198,12 +203,12 @@ class TrainEnv:
         done = np.zeros(self.n, bool)
         truncated = np.zeros(self.n, bool)
         final_obs, finished = {}, []
-        for i, a in enumerate(np.asarray(actions).tolist()):
+        actions = np.asarray(actions).tolist()
+        ends = []
+        for i, a in enumerate(actions):              # every env steps, then one ray cast sees them all
             core = self.cores[i]
             geo0 = core.geodesic
             info, _, term, trunc = core.step(self.table[a])
-            scan = self._scan(i)
-            self.builders[i].push(scan, a)
             priv = self._privileged(i)
             self.priv[i] = priv
             goal_m = math.hypot(info["robot_pose"][0] - core.goal[0], info["robot_pose"][1] - core.goal[1])
@@ -215,6 +220,13 @@ class TrainEnv:
             rewards[i] = r
             self.ep_return[i] += r
             self.ep_len[i] += 1
+            ends.append((term, trunc, info))
+        cores = self.cores
+        self.last_scan[:] = self.sensor.scan_batch([c.scene.walls for c in cores], [c.physics.pose for c in cores],
+                                                   [c.humans for c in cores])
+        for i, (a, (term, trunc, info)) in enumerate(zip(actions, ends)):
+            core = cores[i]
+            self.builders[i].push(self.last_scan[i], a)
             o = self.builders[i].vector(core.physics.pose, core.goal)
             if term or trunc:
                 done[i], truncated[i] = True, bool(trunc and not term)

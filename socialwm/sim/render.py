@@ -632,3 +632,61 @@ def depth_scan(walls, robot_pose, humans_xy, xc: np.ndarray, max_depth_m: float,
         ok = (disc > 0) & (th > 1e-6) & (cc > 0)
         best = np.minimum(best, np.where(ok, th, np.inf).min(axis=1))
     return best.astype(np.float32)
+
+
+def depth_scan_batch(walls_list, poses, humans_list, xc: np.ndarray, max_depth_m: float,
+                     human_radius_m: float = 0.3) -> np.ndarray:
+    """(n, R) float32: row i is `depth_scan(walls_list[i], poses[i], humans_list[i], ...)`, bit for bit.
+
+    One set of numpy calls for n robots in n scenes (the training envs stepped in lockstep): every robot's
+    walls and pedestrians are concatenated, culled and intersected with its own rays as one list, and the
+    nearest hit is reduced per robot. Each element goes through the same floating-point operations in the same
+    order as in `depth_scan`, so the result is identical, not merely close."""
+    n, r_n = len(poses), len(xc)
+    cs = np.array([(math.cos(float(p[2])), math.sin(float(p[2]))) for p in poses], np.float64).reshape(n, 2)
+    org = np.array([(float(p[0]), float(p[1])) for p in poses], np.float64).reshape(n, 2)
+    c, s = cs[:, :1], cs[:, 1:]
+    dx = c + s * xc                                           # (n, R) as depth_scan's, per robot
+    dy = s - c * xc
+    best = np.full((n, r_n), float(max_depth_m))
+    walls = [np.asarray(w, np.float64).reshape(-1, 2, 2) for w in walls_list]
+    owner = np.repeat(np.arange(n), [len(w) for w in walls])
+    if len(owner):
+        rel = np.concatenate(walls) - org[owner][:, None, :]  # (S, 2, 2)
+        co, so = c[owner], s[owner]                           # (S, 1)
+        fwd = rel[..., 0] * co + rel[..., 1] * so
+        left = rel[..., 1] * co - rel[..., 0] * so
+        k = max(float(np.abs(xc).max()), 1e-9)
+        keep = ~((fwd <= 0).all(1) | (left > k * fwd).all(1) | (-left > k * fwd).all(1))
+        rel, owner = rel[keep], owner[keep]
+        if len(owner):
+            wx, wy = rel[:, 0, 0:1], rel[:, 0, 1:2]           # (K, 1)
+            ex, ey = rel[:, 1, 0:1] - wx, rel[:, 1, 1:2] - wy
+            dxo, dyo = dx[owner], dy[owner]                   # (K, R)
+            den = dxo * ey - dyo * ex
+            with np.errstate(divide="ignore", invalid="ignore"):
+                inv = 1.0 / den
+                t = (wx * ey - wy * ex) * inv
+                u = (dyo * wx - dxo * wy) * inv
+            hit = np.where((t > 1e-6) & (u >= 0.0) & (u <= 1.0), t, np.inf)
+            _min_into(best, hit, owner)
+    hums = [np.asarray(h, np.float64).reshape(-1, 2) for h in humans_list]
+    owner = np.repeat(np.arange(n), [len(h) for h in hums])
+    if len(owner):
+        rel = np.concatenate(hums) - org[owner]
+        rx, ry = rel[:, 0:1], rel[:, 1:2]                     # (N, 1)
+        n2 = 1.0 + xc * xc                                    # (R,)
+        b = dx[owner] * rx + dy[owner] * ry
+        cc = rx * rx + ry * ry - human_radius_m * human_radius_m
+        disc = b * b - n2 * cc
+        th = (b - np.sqrt(np.maximum(disc, 0.0))) / n2
+        hit = np.where((disc > 0) & (th > 1e-6) & (cc > 0), th, np.inf)
+        _min_into(best, hit, owner)
+    return best.astype(np.float32)
+
+
+def _min_into(best: np.ndarray, hit: np.ndarray, owner: np.ndarray) -> None:
+    """best[i] = min(best[i], min over the rows j of `hit` with owner[j] == i); owner is sorted."""
+    starts = np.flatnonzero(np.r_[True, owner[1:] != owner[:-1]])
+    rows = owner[starts]
+    best[rows] = np.minimum(best[rows], np.minimum.reduceat(hit, starts, axis=0))
