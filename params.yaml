@@ -264,6 +264,10 @@ ablations:                 # stage 08 (paper sections 4.4-4.8); rows reuse stage
     momentum: 0.0
     warm_start: true       # start from the previous plan shifted by one step
     seed: 0
+  # ours, not in `run`: `make ablation NAME=admission` swaps the admissibility rule (tau at each calibration rule,
+  # every candidate admitted) and the fallback for this method on final_position (home), the first N episodes
+  admission_method: social_wm   # social_wm | social_wm_plus
+  admission_episodes: 0         # 0 = all eval.episodes
 
 diffusion:                 # Diffusion Policy proposer (planners ablation): 1-D conditional UNet over H x 3 chunks
   channels: [64, 128]      # widths per UNet level

@@ -9,6 +9,10 @@
   Social-WM (both; the planners ablation's MPC row, reused).
 - ``latent`` (Table "latent representation"): pose-decodability probe and goal ranking on frame
   pairs for the end-to-end LeWM encoder (trained from pixels here) and the frozen encoder.
+- ``admission`` (ours, no paper table; not in the default ``ablations.run``): the admissibility rule
+  c_safe < tau and the fallback swapped one at a time on ``final_position`` (home): tau at each
+  calibration rule on the same validation chunks, every candidate admitted, the other fallback. What
+  the safety evaluation costs in time (steps per geodesic metre) against what it buys in collisions.
 
 Layout (docs/artifacts.md):
     artifacts/<p>/ablations/<name>.json        {row name as the paper writes it: metrics}
@@ -34,6 +38,9 @@ if TYPE_CHECKING:
     from socialwm.eval.experiment import EvalSetup
     from socialwm.latent.config import LatentAblationConfig
 CLOSED_LOOP = ("planners", "realizable_id")
+ADMISSION_GOAL = "final_position"     # position goals: the setting where the planner reaches its goals
+TAU_RULE_LABELS = {"blocked_recall": "blocked recall", "youden": "Youden's point", "free_quantile": "free quantile"}
+FALLBACK_LABELS = {"wait": "wait", "min_residual": "least residual"}
 
 
 def slug(row: str) -> str:
@@ -150,6 +157,92 @@ def closed_loop_rows(name: str, cfg: AblationsConfig, setup: EvalSetup, tau: flo
     return rows, {"goal": cfg.goal, "episodes": len(episodes), "settings": settings, "notes": notes}
 
 
+def validation_chunk_costs(setup: EvalSetup):
+    """(c_safe, blocked) of the validation chunks tau is calibrated on (socialwm.planner.calibrate)."""
+    from socialwm.eval.experiment import checkpoints
+    from socialwm.planner.calibrate import chunk_safety_costs
+    from socialwm.wm.data import open_split
+    from socialwm.wm.model import load_world_model
+
+    wm = load_world_model(checkpoints(setup.artifacts)["wm_path"])
+    val = open_split(setup.artifacts / "collect", setup.artifacts / "encode_cache", "val")
+    return chunk_safety_costs(wm, val, setup.planner.calibration_chunks, metric=setup.planner.safety_metric)
+
+
+def _rule_label(rule: str, planner) -> str:
+    q = {"free_quantile": planner.tau_free_quantile, "blocked_recall": planner.tau_blocked_recall}.get(rule)
+    return TAU_RULE_LABELS[rule] + (f" {q:g}" if q is not None else "")
+
+
+def admission_specs(setup: EvalSetup, cfg: AblationsConfig, tau: dict, c_safe, blocked) -> dict:
+    """{row: (MethodSpec, operating point)}: the stage's own tau (stage 06's run, reused), tau at each other
+    calibration rule, every candidate admitted, and the other fallback at the stage's tau."""
+    import dataclasses
+
+    from socialwm.eval.experiment import method_specs
+    from socialwm.eval.runner import MethodSpec
+    from socialwm.planner.calibrate import TAU_RULES, pick_tau
+
+    planner = setup.planner
+    base = method_specs(setup, [cfg.admission_method], tau["tau"])[0]
+    point = {k: tau.get(k) for k in ("tau", "reject_free", "reject_blocked")}
+    own = "fixed in params" if planner.tau is not None else _rule_label(planner.tau_rule, planner)
+    rows = {f"{own} (params)": (base, dict(point, fallback=planner.fallback))}
+    for rule in TAU_RULES:
+        if planner.tau is None and rule == planner.tau_rule:
+            continue
+        op = pick_tau(c_safe, blocked, rule, planner.tau_free_quantile, planner.tau_blocked_recall)
+        spec = base if op["tau"] == tau["tau"] else \
+            MethodSpec(f"{base.name}_tau_{rule}", dict(base.kwargs, tau=op["tau"]))   # the same tau: one run
+        rows[_rule_label(rule, planner)] = (spec, dict({k: op[k] for k in point}, fallback=planner.fallback))
+    rows["every candidate admitted"] = (MethodSpec(f"{base.name}_admit_all", dict(base.kwargs, tau=None)),
+                                        dict(tau=None, reject_free=0.0, reject_blocked=0.0, fallback=None))
+    other = "min_residual" if planner.fallback == "wait" else "wait"
+    rows[f"fallback: {FALLBACK_LABELS[other]}"] = (
+        MethodSpec(f"{base.name}_fallback_{other}",
+                   dict(base.kwargs, planner_cfg=dataclasses.replace(planner, fallback=other))),
+        dict(point, fallback=other))
+    return rows
+
+
+def steps_per_metre(run_dir: Path) -> float | None:
+    """Median steps per geodesic metre over an evaluation run's successful episodes (its episodes.csv)."""
+    import pandas as pd
+
+    df = pd.read_csv(Path(run_dir) / "episodes.csv")
+    ok = df[df["success"].astype(bool)]
+    return float((ok["steps"] / ok["geodesic_length_m"]).median()) if len(ok) else None
+
+
+def admission_rows(cfg: AblationsConfig, setup: EvalSetup, tau: dict, out_dir: Path) -> tuple[dict, dict]:
+    from socialwm.eval.episodes import eval_sim_config
+    from socialwm.eval.experiment import episodes_for, thresholds
+    from socialwm.eval.runner import evaluate
+
+    ev, sim = setup.eval, setup.sim
+    episodes = episodes_for(setup, "home", ADMISSION_GOAL)
+    episodes = episodes[:cfg.admission_episodes] if cfg.admission_episodes else episodes
+    c_safe, blocked = validation_chunk_costs(setup)
+    reuse = [setup.artifacts / "eval" / ADMISSION_GOAL / cfg.admission_method]
+    rows = {}
+    for row, (spec, point) in admission_specs(setup, cfg, tau, c_safe, blocked).items():
+        run_dir = Path(out_dir) / "admission" / slug(row)
+        m = evaluate(spec, eval_sim_config(sim, "home"), episodes, ADMISSION_GOAL, run_dir, ev.subgoal_spacing_m,
+                     ev.workers, setup.planner.num_threads, ev.progress, thresholds(sim), reuse_from=reuse,
+                     batch_episodes=ev.batch_episodes)
+        rows[row] = dict(m, **point, steps_per_m=steps_per_metre(run_dir))
+        setup.log.info("admission/%s: SR %.3f H-Coll %.3f timeout %.3f, %.1f steps/m", row, m["SR"], m["H-Coll"],
+                       m["timeout"], rows[row]["steps_per_m"] or float("nan"))
+    settings = {"method": cfg.admission_method, "goal": ADMISSION_GOAL, "episodes": len(episodes),
+                "candidates K": setup.planner.candidates, "safety metric": setup.planner.safety_metric,
+                "validation chunks": int(len(c_safe))}
+    notes = [f"The first {len(episodes)} of the fixed home test episodes, the same for every row; the params row is "
+             "stage 06's run (its logs are reused). Reject rates: shares of the validation chunks (free / blocked "
+             "by the keep-out gate) with c_safe >= tau; steps per metre: median over the successful episodes of "
+             "steps / geodesic start-goal distance."]
+    return rows, {"goal": ADMISSION_GOAL, "episodes": len(episodes), "settings": settings, "notes": notes}
+
+
 def latent_rows(setup: EvalSetup, lat: LatentAblationConfig, out_dir: Path) -> tuple[dict, dict]:
     from socialwm.latent.ablation import run_latent_ablation
 
@@ -169,15 +262,17 @@ def latent_rows(setup: EvalSetup, lat: LatentAblationConfig, out_dir: Path) -> t
     return rows, {"settings": {k: v for k, v in to_dict(lat).items() if k in keys}, "notes": notes}
 
 
-def run_ablation(name: str, cfg: AblationsConfig, setup: EvalSetup, tau: float, out_dir: Path,
+def run_ablation(name: str, cfg: AblationsConfig, setup: EvalSetup, tau: dict, out_dir: Path,
                  diffusion: tuple[DiffusionConfig, TrainDiffusionConfig], latent: LatentAblationConfig) -> dict:
     """Run one ablation; write out_dir/<name>.json and .meta.json; return its rows. tau: the stage's
-    calibrated threshold; diffusion: the planners ablation's (model, training) configs; latent: the
-    latent ablation's config."""
+    calibration (socialwm.eval.experiment.planner_tau); diffusion: the planners ablation's (model, training)
+    configs; latent: the latent ablation's config."""
     if name == "goals":
         rows, meta = goals_rows(setup.artifacts)
     elif name in CLOSED_LOOP:
-        rows, meta = closed_loop_rows(name, cfg, setup, tau, out_dir, diffusion)
+        rows, meta = closed_loop_rows(name, cfg, setup, tau["tau"], out_dir, diffusion)
+    elif name == "admission":
+        rows, meta = admission_rows(cfg, setup, tau, out_dir)
     else:
         rows, meta = latent_rows(setup, latent, out_dir)
     io.write_json(Path(out_dir) / f"{name}.json", rows)

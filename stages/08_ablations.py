@@ -28,7 +28,7 @@ def main():  # guarded: the evaluation's worker processes (spawn) import this fi
         names = [run.extra_args.only] if run.extra_args.only else list(cfg.run)
         for name in names:
             run.log.info("ablation %s", name)
-            ablations.run_ablation(name, cfg, setup, tau["tau"], run.out_dir,
+            ablations.run_ablation(name, cfg, setup, tau, run.out_dir,
                                    (params["diffusion"], params["train_diffusion"]), params["latent_ablation"])
         if not run.extra_args.only:  # a full run reports exactly `ablations.run`: results of dropped names go
             for name in sorted(set(ablations.ABLATIONS) - set(names)):

@@ -1,5 +1,6 @@
 """The stage chain on the `test` profile, through the Makefile, as a user runs it."""
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -68,6 +69,36 @@ def test_chain_writes_the_contracted_artifacts(chain):
     assert "Diffusion Policy" in (r / "ablations.md").read_text()
     readme = (r / "README.md").read_text()
     assert "paper" in readme.lower() and "ablations.md" in readme
+
+
+def test_the_admission_ablation_runs_on_demand_on_a_finished_chain(chain, tmp_path):
+    """`make ablation NAME=admission` (not in the default ablations.run) on a copy of the finished chain: stage 08
+    only, the params row is stage 06's run, the others swap tau or the fallback, and ablations.md shows them."""
+    tmp, _, _ = chain
+    for sub in ("artifacts", "reports"):
+        shutil.copytree(tmp / sub, tmp_path / sub)          # copy2 keeps the mtimes: nothing is out of date
+    a = tmp_path / "artifacts" / "test"
+    assert not (a / "ablations" / "admission.json").exists()
+    proc = make("ablation", "NAME=admission", "PROFILE=test", f"ARTIFACTS={tmp_path / 'artifacts'}",
+                f"REPORTS={tmp_path / 'reports'}")
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    assert "stages/08_ablations.py" in proc.stdout and "stages/06_eval_position.py" not in proc.stdout
+    rows = json.loads((a / "ablations" / "admission.json").read_text())
+    assert set(rows) == {"Youden's point (params)", "blocked recall 0.9", "free quantile 0.9",   # test: youden
+                         "every candidate admitted", "fallback: least residual"}
+    stage06 = json.loads((a / "eval" / "final_position" / "social_wm" / "metrics.json").read_text())
+    calibration = json.loads((a / "eval" / "planner_calibration.json").read_text())
+    own = rows["Youden's point (params)"]
+    assert own["run_hash"] == stage06["run_hash"] and own["SR"] == stage06["SR"] and own["tau"] == calibration["tau"]
+    for name, m in rows.items():                  # a row is its own run unless it plays the params row's tau
+        same = m["tau"] == own["tau"] and m["fallback"] == own["fallback"]
+        assert (m["run_hash"] == own["run_hash"]) == same, name
+    assert rows["every candidate admitted"]["fallback_rate"] == 0.0 and rows["every candidate admitted"]["tau"] is None
+    assert abs(rows["free quantile 0.9"]["reject_free"] - 0.1) < 0.03
+    assert rows["fallback: least residual"]["tau"] == own["tau"]
+    assert all(m["episodes"] == 3 and "steps_per_m" in m for m in rows.values())
+    report = (tmp_path / "reports" / "test" / "ablations.md").read_text()
+    assert "every candidate admitted" in report and "fallback: least residual" in report
 
 
 def test_up_to_date_chain_reruns_nothing(chain):

@@ -12,7 +12,9 @@ from socialwm.schema import check_bounds
 
 METHODS = ("social_wm", "social_wm_plus", "astar", "orca", "ppo_pointnav", "falcon", "navthinker")
 RL_METHODS = ("ppo_pointnav", "falcon", "navthinker")   # trained by stage 05 (socialwm.rl)
-ABLATIONS = ("goals", "planners", "realizable_id", "latent")
+ABLATIONS = ("goals", "planners", "realizable_id", "latent", "admission")
+PAPER_ABLATIONS = ABLATIONS[:4]     # the paper's four; `admission` is ours (docs/method.md), run on demand
+ADMISSION_METHODS = ("social_wm", "social_wm_plus")
 
 
 @dataclass(frozen=True)
@@ -96,12 +98,18 @@ class AblationsConfig:
     """Stage 08. run: which ablations (in order; `latent` needs no closed loop); goal: the goal setting
     of the planners and realizable_id ablations (the paper: image_subgoal); episodes: the first N of
     the main evaluation's home test episodes of that goal (0 = all it plays: `eval.episodes`, or
-    `eval.image_episodes` for an image goal); cem: the MPC planner (LeWM's CEM)."""
+    `eval.image_episodes` for an image goal); cem: the MPC planner (LeWM's CEM).
 
-    run: list[str] = field(default_factory=lambda: list(ABLATIONS))
+    admission (not in the paper, not in the default `run`; `make ablation NAME=admission`): the admissibility
+    rule of c_safe < tau and the fallback, swapped one at a time for `admission_method` on `final_position`
+    (home), the first `admission_episodes` of the main evaluation's episodes (0 = all `eval.episodes`)."""
+
+    run: list[str] = field(default_factory=lambda: list(PAPER_ABLATIONS))
     goal: str = field(default="image_subgoal", metadata={"choices": list(GOALS)})
     episodes: int = field(default=0, metadata={"min": 0})
     cem: CEMConfig = field(default_factory=CEMConfig)
+    admission_method: str = field(default="social_wm", metadata={"choices": list(ADMISSION_METHODS)})
+    admission_episodes: int = field(default=0, metadata={"min": 0})
 
     def __post_init__(self):
         check_bounds(self)

@@ -1,5 +1,5 @@
 """reports/<profile>/ablations.md: stage 08's four ablation tables (paper Tables "goal settings",
-"planners", "realizable-action learning", "latent representation"), drawn by the same table code as
+"planners", "realizable-action learning", "latent representation") and ours (admission), drawn by the same table code as
 the README (`socialwm.report.readme`): ours with 95% intervals, the paper's numbers right of `‖`.
 """
 from __future__ import annotations
@@ -8,6 +8,7 @@ from pathlib import Path
 
 from socialwm import io
 from socialwm.report.readme import (
+    admission_table,
     goal_table,
     latent_table,
     load_ablations,
@@ -29,7 +30,8 @@ def write_ablations_report(report_dir, artifacts_root, differences: list[str]) -
              "## Trajectory planners (paper Table \"planners\")", "", *planners_table(root, abl["planners"]),
              "## Realizable-action learning (paper Table \"realizable-action learning\")", "",
              *realizable_table(root, abl["realizable_id"], diagnostic),
-             "## Latent representation (paper Table \"latent representation\")", "", *latent_table(root, abl["latent"])]
+             "## Latent representation (paper Table \"latent representation\")", "", *latent_table(root, abl["latent"]),
+             "## Admissibility rule and fallback (ours, no paper table)", "", *admission_table(root, abl["admission"])]
     if differences:
         lines += ["## How this setting differs from the paper's", ""] + [f"- {d}" for d in differences] + [""]
     path = Path(report_dir) / "ablations.md"

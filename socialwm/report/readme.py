@@ -84,7 +84,7 @@ def read_optional(path: Path) -> dict | None:
 def load_ablations(root: Path) -> dict[str, dict | None]:
     """{name: {"rows": ..., "meta": ...} or None when stage 08 has not written it}."""
     out = {}
-    for name in ("planners", "realizable_id", "latent", "goals"):
+    for name in ("planners", "realizable_id", "latent", "goals", "admission"):
         rows = read_optional(root / "ablations" / f"{name}.json")
         out[name] = (None if rows is None
                      else {"rows": rows, "meta": read_optional(root / "ablations" / f"{name}.meta.json") or {}})
@@ -238,6 +238,30 @@ def planners_table(root: Path, abl: dict | None) -> list[str]:
                             ["episodes", "SR %", "SPL %", "PSC %", "H-Coll %", "latency ms (median / p95)"],
                             ["SR %", "SPL %", "PSC %", "H-Coll %", "latency ms"], rows), ""]
     return lines + (_meta_notes(abl["meta"]) if abl else [])
+
+
+def admission_table(root: Path, abl: dict | None) -> list[str]:
+    """Ours, no paper counterpart: the admissibility rule and the fallback swapped one at a time."""
+    if abl is None:
+        return [f"**not run** (not in the default `ablations.run`): `make ablation NAME=admission "
+                f"PROFILE={root.name}` fills this table.", ""]
+    rows = []
+    for name, m in abl["rows"].items():
+        tau = "-" if m.get("tau") is None else f"{m['tau']:.3f}"
+        rej = "-" if m.get("reject_free") is None else \
+            f"{100 * m['reject_free']:.0f} / {100 * (m.get('reject_blocked') or 0):.0f}"
+        spm = "-" if m.get("steps_per_m") is None else f"{m['steps_per_m']:.1f}"
+        fallback = {"wait": "wait", "min_residual": "least residual"}.get(m.get("fallback"), "-")
+        rows.append([name, tau, rej, fallback, m["episodes"],
+                     *(rate_cell(m, k) for k in ("SR", "H-Coll", "timeout", "PSC")), spm,
+                     f"{100 * (m.get('fallback_rate') or 0):.1f}"])
+    method = LABELS.get(abl["meta"].get("settings", {}).get("method"), "Social-WM")
+    lines = [f"{method} on the fixed home test episodes ({_meta_line(abl['meta'])}): the stage's tau (the params "
+             "row) against tau at the other calibration rules on the same validation chunks, every candidate "
+             "admitted, and the other fallback. Not in the paper.", ""]
+    lines += [md_table(["variant", "tau", "rejected free / blocked val. chunks %", "fallback", "episodes", "SR %",
+                        "H-Coll %", "timeout %", "PSC %", "steps / m", "no admissible %"], rows), ""]
+    return lines + _meta_notes(abl["meta"])
 
 
 def realizable_table(root: Path, abl: dict | None, diagnostic: dict) -> list[str]:
