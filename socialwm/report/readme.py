@@ -355,7 +355,10 @@ def setting_section(profile: str, run: dict, stats: dict, manifest: dict, wm_cfg
     data = paper_numbers()["data"]
     cam = sim_cfg.camera
     commits = run.get("stage_commits") or {}
-    timed = {name: sec for name, sec in (run.get("stages") or {}).items() if name != "report"}  # this stage: not yet
+    stages = run.get("stages") or {}
+    # in stage order; this stage is not timed yet (its entry, if any, is a previous run's)
+    timed = {name: stages[name] for name in STAGE_SECTIONS if name in stages and name != "report"}
+    starts = [t for name, t in (run.get("stage_started") or {}).items() if name in timed]
     stage_rows = [[name, f"{sec:.0f}", f"{sec / 60:.1f}", f"`{commits[name]}`" if name in commits else "-"]
                   for name, sec in timed.items()]
     total = sum(timed.values())
@@ -364,7 +367,7 @@ def setting_section(profile: str, run: dict, stats: dict, manifest: dict, wm_cfg
            f"sha256 {manifest['weights']['sha256'][:12]}...)")
     facts = [["profile", f"`{profile}`"], ["git commit (last stage run)", f"`{run.get('git_commit', 'unknown')}`"],
              ["machine", run.get("machine", "unknown")],
-             ["started / finished", f"{run.get('started')} / {run.get('finished')}"],
+             ["started / finished", f"{min(starts) if starts else run.get('started')} / {run.get('finished')}"],
              ["simulator", "2D crowd world (pymunk physics, ORCA pedestrians, ray-cast egocentric RGB "
                            f"{cam.width}x{cam.height}, {cam.hfov_deg:g} deg FOV), procedural floorplans"],
              ["encoder", enc + f", {manifest['image_size']} px, {manifest['tokens']} tokens x {manifest['dim']} dims"],
