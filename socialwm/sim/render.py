@@ -597,41 +597,9 @@ def depth_scan(walls, robot_pose, humans_xy, xc: np.ndarray, max_depth_m: float,
     walls are floor-to-ceiling and pedestrians taller than the camera, so in this 2.5D world this
     row is what every row of the depth image between floor and ceiling would see; `xc` from
     `ray_offsets`. No colour is computed: walls wholly behind the camera or wholly outside the
-    rays' wedge are dropped, then one (R, S) wall and one (R, N) cylinder intersection."""
-    x, y, yaw = float(robot_pose[0]), float(robot_pose[1]), float(robot_pose[2])
-    c, s = math.cos(yaw), math.sin(yaw)
-    dx = c + s * xc                                          # world ray direction (forward 1, left -xc)
-    dy = s - c * xc
-    best = np.full(len(xc), float(max_depth_m))
-    walls = np.asarray(walls, np.float64).reshape(-1, 2, 2)
-    if len(walls):
-        rel = walls - (x, y)                                  # (S, 2, 2) endpoints relative to the camera
-        fwd = rel[..., 0] * c + rel[..., 1] * s               # (S, 2) along the optical axis
-        left = rel[..., 1] * c - rel[..., 0] * s              # (S, 2) to the left
-        k = max(float(np.abs(xc).max()), 1e-9)                # the wedge |left| <= k fwd holds every ray
-        out = (fwd <= 0).all(1) | (left > k * fwd).all(1) | (-left > k * fwd).all(1)
-        rel = rel[~out]
-    if len(walls) and len(rel):
-        wx, wy = rel[:, 0, 0], rel[:, 0, 1]                   # (S,) first endpoint - camera
-        ex, ey = rel[:, 1, 0] - wx, rel[:, 1, 1] - wy
-        den = np.multiply.outer(dx, ey) - np.multiply.outer(dy, ex)   # cross(d, e) (R, S)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            inv = 1.0 / den
-            t = (wx * ey - wy * ex) * inv                     # depth along d (optical-axis units)
-            u = (np.multiply.outer(dy, wx) - np.multiply.outer(dx, wy)) * inv  # position on the segment
-        ok = (t > 1e-6) & (u >= 0.0) & (u <= 1.0)
-        best = np.minimum(best, np.where(ok, t, np.inf).min(axis=1))
-    humans_xy = np.asarray(humans_xy, np.float64).reshape(-1, 2)
-    if len(humans_xy):
-        rx, ry = humans_xy[:, 0] - x, humans_xy[:, 1] - y       # (N,)
-        n2 = (1.0 + xc * xc)[:, None]                            # |d|^2
-        b = np.multiply.outer(dx, rx) + np.multiply.outer(dy, ry)  # d . (centre - o)
-        cc = rx * rx + ry * ry - human_radius_m * human_radius_m
-        disc = b * b - n2 * cc
-        th = (b - np.sqrt(np.maximum(disc, 0.0))) / n2
-        ok = (disc > 0) & (th > 1e-6) & (cc > 0)
-        best = np.minimum(best, np.where(ok, th, np.inf).min(axis=1))
-    return best.astype(np.float32)
+    rays' wedge are dropped, then one (R, S) wall and one (R, N) cylinder intersection
+    (`depth_scan_batch` for one robot)."""
+    return depth_scan_batch([walls], [robot_pose], [humans_xy], xc, max_depth_m, human_radius_m)[0]
 
 
 def depth_scan_batch(walls_list, poses, humans_list, xc: np.ndarray, max_depth_m: float,
@@ -639,9 +607,9 @@ def depth_scan_batch(walls_list, poses, humans_list, xc: np.ndarray, max_depth_m
     """(n, R) float32: row i is `depth_scan(walls_list[i], poses[i], humans_list[i], ...)`, bit for bit.
 
     One set of numpy calls for n robots in n scenes (the training envs stepped in lockstep): every robot's
-    walls and pedestrians are concatenated, culled and intersected with its own rays as one list, and the
-    nearest hit is reduced per robot. Each element goes through the same floating-point operations in the same
-    order as in `depth_scan`, so the result is identical, not merely close."""
+    walls and pedestrians are concatenated, culled (walls wholly behind the camera or outside the rays' wedge)
+    and intersected with its own rays as one list, and the nearest hit is reduced per robot; every element
+    goes through the same floating-point operations whatever the other robots are."""
     n, r_n = len(poses), len(xc)
     cs = np.array([(math.cos(float(p[2])), math.sin(float(p[2]))) for p in poses], np.float64).reshape(n, 2)
     org = np.array([(float(p[0]), float(p[1])) for p in poses], np.float64).reshape(n, 2)
