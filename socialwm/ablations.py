@@ -32,6 +32,7 @@ from socialwm.config import to_dict
 from socialwm.errors import ArtifactError
 from socialwm.eval.config import ABLATIONS, AblationsConfig  # noqa: F401  (ABLATIONS: stage 08 reads it here)
 from socialwm.eval.goals import SETTINGS
+from socialwm.planner.config import FALLBACK_LABELS
 
 if TYPE_CHECKING:
     from socialwm.diffusion.config import DiffusionConfig, TrainDiffusionConfig
@@ -40,7 +41,6 @@ if TYPE_CHECKING:
 CLOSED_LOOP = ("planners", "realizable_id")
 ADMISSION_GOAL = "final_position"     # position goals: the setting where the planner reaches its goals
 TAU_RULE_LABELS = {"blocked_recall": "blocked recall", "youden": "Youden's point", "free_quantile": "free quantile"}
-FALLBACK_LABELS = {"wait": "wait", "min_residual": "least residual"}
 
 
 def slug(row: str) -> str:

@@ -13,6 +13,7 @@ from socialwm.eval.goals import IMAGE_GOALS, POSITION_GOALS
 from socialwm.schema import check_bounds
 
 TAU_RULES = ("youden", "free_quantile", "blocked_recall")
+FALLBACK_LABELS = {"wait": "wait", "min_residual": "least residual"}   # planner.fallback as tables print it
 POSITION_DISTANCES = ("euclidean", "geodesic")
 IMAGE_COSTS = ("cosine_max", "cosine_last", "cosine_token_max", "mse_last")   # socialwm.planner.select.image_cost
 

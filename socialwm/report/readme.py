@@ -15,7 +15,9 @@ import numpy as np
 
 from socialwm import io
 from socialwm.errors import ArtifactError
+from socialwm.eval.config import ABLATIONS
 from socialwm.eval.goals import SETTINGS
+from socialwm.planner.config import FALLBACK_LABELS
 from socialwm.report import image_diag
 from socialwm.report import rl as rl_report
 from socialwm.report.collisions import anatomy_section
@@ -84,7 +86,7 @@ def read_optional(path: Path) -> dict | None:
 def load_ablations(root: Path) -> dict[str, dict | None]:
     """{name: {"rows": ..., "meta": ...} or None when stage 08 has not written it}."""
     out = {}
-    for name in ("planners", "realizable_id", "latent", "goals", "admission"):
+    for name in ABLATIONS:
         rows = read_optional(root / "ablations" / f"{name}.json")
         out[name] = (None if rows is None
                      else {"rows": rows, "meta": read_optional(root / "ablations" / f"{name}.meta.json") or {}})
@@ -251,7 +253,7 @@ def admission_table(root: Path, abl: dict | None) -> list[str]:
         rej = "-" if m.get("reject_free") is None else \
             f"{100 * m['reject_free']:.0f} / {100 * (m.get('reject_blocked') or 0):.0f}"
         spm = "-" if m.get("steps_per_m") is None else f"{m['steps_per_m']:.1f}"
-        fallback = {"wait": "wait", "min_residual": "least residual"}.get(m.get("fallback"), "-")
+        fallback = FALLBACK_LABELS.get(m.get("fallback"), "-")
         rows.append([name, tau, rej, fallback, m["episodes"],
                      *(rate_cell(m, k) for k in ("SR", "H-Coll", "timeout", "PSC")), spm,
                      f"{100 * (m.get('fallback_rate') or 0):.1f}"])
