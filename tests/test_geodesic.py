@@ -104,6 +104,10 @@ def test_fast_paths_match_the_reference_computations():
     near = exact < 0.4
     np.testing.assert_array_equal(fast[near], exact[near])
     assert (fast[~near] >= 0.4).all()
+    full = G.point_segment_distance(P, scene.walls)
+    nearest = [probe.nearest(x, y) for x, y in P]
+    np.testing.assert_array_equal([d for d, _ in nearest], fast)
+    assert [k for (_, k), m in zip(nearest, near) if m] == full.argmin(1)[near].tolist()
     np.testing.assert_allclose([g.clearance_lb_xy(x, y) for x, y in P],
                                g.clearance_lower_bound(P), atol=1e-12)
     assert (g.clearance_lower_bound(P) <= exact + 1e-9).all()

@@ -4,6 +4,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
+import math
 from pathlib import Path
 
 import numpy as np
@@ -135,9 +136,31 @@ def test_the_scan_is_the_depth_images_horizon_row():
             break
 
 
+def _dense_scan(walls, pose, humans, xc, max_m, radius):
+    """Every ray against every wall and pedestrian, no culling: the reference for depth_scan's spans."""
+    c, s = math.cos(float(pose[2])), math.sin(float(pose[2]))
+    dx, dy = c + s * xc, s - c * xc
+    best = np.full(len(xc), float(max_m))
+    for (ax, ay), (bx, by) in np.asarray(walls, np.float64).reshape(-1, 2, 2) - np.asarray(pose[:2]):
+        ex, ey = bx - ax, by - ay
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv = 1.0 / (dx * ey - dy * ex)
+            t = (ax * ey - ay * ex) * inv
+            u = (dy * ax - dx * ay) * inv
+        best = np.minimum(best, np.where((t > 1e-6) & (u >= 0.0) & (u <= 1.0), t, np.inf))
+    for rx, ry in np.asarray(humans, np.float64).reshape(-1, 2) - np.asarray(pose[:2]):
+        b = dx * rx + dy * ry
+        cc = rx * rx + ry * ry - radius * radius
+        disc = b * b - (1.0 + xc * xc) * cc
+        th = (b - np.sqrt(np.maximum(disc, 0.0))) / (1.0 + xc * xc)
+        best = np.minimum(best, np.where((disc > 0) & (th > 1e-6) & (cc > 0), th, np.inf))
+    return best.astype(np.float32)
+
+
 def test_one_ray_cast_for_all_envs_equals_one_per_env():
-    """The lockstep envs' batched ray cast is the per-robot depth_scan bit for bit, including robots with no
-    walls in view, no pedestrians or nothing at all in range; and TrainEnv's observations are made of it."""
+    """The lockstep envs' batched ray cast is the per-robot depth_scan bit for bit, and both are every ray
+    against every wall and pedestrian (the angular spans drop no hit), including robots with no walls in view,
+    no pedestrians, nothing at all in range, or standing on a wall; and TrainEnv's observations are made of it."""
     from socialwm.sim.render import depth_scan, depth_scan_batch, ray_offsets
     from socialwm.sim.scene import make_scene
 
@@ -153,9 +176,19 @@ def test_one_ray_cast_for_all_envs_equals_one_per_env():
         poses.append(np.array([x, y, rng.uniform(-np.pi, np.pi)]))
         humans.append(rng.uniform(-3, 3, (int(rng.integers(0, 4)), 2)) + (x, y) if k % 3 else np.zeros((0, 2)))
     poses[0] = np.array([1e3, 1e3, 0.0])                                     # everything behind or out of range
+    # robots on a wall's end point and middle, facing along it, across it and diagonally
+    w = np.asarray(scenes[1])
+    for j in range(0, len(w), 7):
+        ang = math.atan2(w[j, 1, 1] - w[j, 0, 1], w[j, 1, 0] - w[j, 0, 0])
+        for pt, th in ((w[j, 0], ang), (0.5 * (w[j, 0] + w[j, 1]), ang + np.pi / 2), (w[j, 1], ang + np.pi / 4)):
+            walls.append(w)
+            poses.append(np.array([pt[0], pt[1], th]))
+            humans.append(np.zeros((0, 2)))
     batch = depth_scan_batch(walls, poses, humans, xc, 10.0, 0.3)
     single = np.stack([depth_scan(w, p, h, xc, 10.0, 0.3) for w, p, h in zip(walls, poses, humans)])
     assert np.array_equal(batch, single)
+    assert np.array_equal(single, np.stack([_dense_scan(w, p, h, xc, 10.0, 0.3)
+                                            for w, p, h in zip(walls, poses, humans)]))
     assert (single < 10.0).any() and (single == 10.0).all(1).any()         # hits, and a robot that sees nothing
     sim = SimConfig(n_scenes=4)
     env = TrainEnv(sim, load_params(ROOT / "params.yaml", "test")["rl"], 3, 2, seed=0)

@@ -128,22 +128,24 @@ def privileged(core: SocialNavCore, n_max: int, n_future: int) -> dict:
     fut = np.zeros((n_max, n_future, 2), np.float32)
     mask = np.zeros(n_max, np.float32)
     path_hit = np.full(n, -1, np.int64)
-    order = np.argsort(dists, kind="stable")[:n_max]
+    slot_of = {int(h): j for j, h in enumerate(np.argsort(dists, kind="stable")[:n_max].tolist())}
     n_fut = max(n_future, FUTURE_PENALTY_POINTS)
-    for i in range(n):
-        hx, hy = float(hum[i, 0]), float(hum[i, 1])
+    slots, pos_rows, fut_rows = [], [], []
+    for i, (hx, hy) in enumerate(hum.tolist()):
         pts = _future_points(hx, hy, crowd._routes[i], crowd.wp_index[i], crowd._speed[i] * crowd.step_s, n_fut)
         for t, (px, py) in enumerate(pts[:FUTURE_PENALTY_POINTS]):
             if math.hypot(px - x, py - y) <= 0.05:
                 path_hit[i] = t
                 break
-        slot = np.flatnonzero(order == i)
-        if slot.size:
-            j = int(slot[0])
-            mask[j] = 1.0
-            pos[j] = ((hx - x) * c + (hy - y) * s, -(hx - x) * s + (hy - y) * c)
-            for t, (px, py) in enumerate(pts[:n_future]):
-                fut[j, t] = ((px - x) * c + (py - y) * s, -(px - x) * s + (py - y) * c)
+        j = slot_of.get(i)
+        if j is not None:
+            slots.append(j)
+            pos_rows.append(((hx - x) * c + (hy - y) * s, -(hx - x) * s + (hy - y) * c))
+            fut_rows.append([((px - x) * c + (py - y) * s, -(px - x) * s + (py - y) * c) for px, py in pts[:n_future]])
+    if slots:
+        mask[slots] = 1.0
+        pos[slots] = pos_rows
+        fut[slots] = fut_rows
     return {"count": min(n, n_max), "pos": pos, "mask": mask, "future": fut, "dists": dists, "path_hit": path_hit}
 
 

@@ -232,8 +232,34 @@ class WallProbe:
             centre = np.array([[self.origin[0] + (c + 0.5) * self.res_m,
                                 self.origin[1] + (r + 0.5) * self.res_m]])
             d = point_segment_distance(centre, self.walls)[0] if len(self._segs) else np.zeros(0)
-            segs = self._cells[cell] = [self._segs[k] for k in np.flatnonzero(d < self._cell_reach)]
+            segs = self._cells[cell] = [self._segs[k] + (int(k),) for k in np.flatnonzero(d < self._cell_reach)]
         return segs
+
+    def nearest(self, x: float, y: float) -> tuple[float, int]:
+        """(distance, index) of the nearest wall, the lowest index among equals, as argmin over
+        point_segment_distance gives them, whenever the distance is < reach_m; otherwise the
+        distance is some value >= reach_m and the index is not meaningful."""
+        H, W = self.shape
+        fc = (x - self.origin[0]) / self.res_m
+        fr = (y - self.origin[1]) / self.res_m
+        if not (0.0 <= fc < W and 0.0 <= fr < H):         # off the grid: every wall
+            if not len(self._segs):
+                return float("inf"), -1
+            d = point_segment_distance(np.array([[x, y]]), self.walls)[0]
+            k = int(np.argmin(d))
+            return float(d[k]), k
+        best, best_k = float("inf"), -1
+        for ax, ay, abx, aby, den, k in self._near(int(fr) * W + int(fc)):
+            apx = x - ax
+            apy = y - ay
+            t = (apx * abx + apy * aby) / den
+            t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
+            dx = apx - t * abx
+            dy = apy - t * aby
+            d = math.sqrt(dx * dx + dy * dy)
+            if d < best:
+                best, best_k = d, k
+        return best, best_k
 
     def min_dist(self, x: float, y: float) -> float:
         H, W = self.shape
@@ -243,7 +269,7 @@ class WallProbe:
             return float(min_wall_distance(np.array([[x, y]]), self.walls)[0]) \
                 if len(self._segs) else float("inf")
         best = float("inf")
-        for ax, ay, abx, aby, den in self._near(int(fr) * W + int(fc)):
+        for ax, ay, abx, aby, den, _ in self._near(int(fr) * W + int(fc)):
             apx = x - ax
             apy = y - ay
             t = (apx * abx + apy * aby) / den

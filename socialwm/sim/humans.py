@@ -15,6 +15,7 @@ robot).
 """
 from __future__ import annotations
 
+import bisect
 import math
 
 import numpy as np
@@ -68,15 +69,21 @@ def anchor_route(scene, res_m: float, j: int, k: int) -> np.ndarray:
     return wp
 
 
-def point_at_arc(wp: np.ndarray, s: float) -> tuple[np.ndarray, np.ndarray]:
-    """Point and unit tangent at arc length s along polyline wp (K,2)."""
+def arc_table(wp: np.ndarray) -> tuple:
+    """(segments (K-1, 2), their lengths, cumulative arc lengths as a list) of polyline wp (K,2), for
+    point_at_arc on one polyline many times."""
     seg = np.diff(wp, axis=0)
     L = np.hypot(seg[:, 0], seg[:, 1])
-    cum = np.concatenate([[0.0], np.cumsum(L)])
-    s = float(np.clip(s, 0.0, cum[-1]))
-    i = int(np.clip(np.searchsorted(cum, s) - 1, 0, len(L) - 1))
-    t = (s - cum[i]) / max(L[i], 1e-9)
-    return wp[i] + t * seg[i], seg[i] / max(L[i], 1e-9)
+    return seg, L, np.concatenate([[0.0], np.cumsum(L)]).tolist()
+
+
+def point_at_arc(wp: np.ndarray, s: float, table: tuple | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Point and unit tangent at arc length s along polyline wp (K,2); `table`: arc_table(wp)."""
+    seg, L, cum = arc_table(wp) if table is None else table
+    s = min(max(float(s), 0.0), cum[-1])
+    i = min(max(bisect.bisect_left(cum, s) - 1, 0), len(L) - 1)
+    li = max(L[i], 1e-9)
+    return wp[i] + (s - cum[i]) / li * seg[i], seg[i] / li
 
 
 def spawn_humans(scene, hcfg, res_m: float, rng: np.random.Generator, n: int,
@@ -85,6 +92,7 @@ def spawn_humans(scene, hcfg, res_m: float, rng: np.random.Generator, n: int,
     grid = G.get_grid(scene, ROUTE_RADIUS_M, res_m)
     A = anchors(scene, res_m)
     L = G.path_length(robot_route)
+    arc = arc_table(robot_route)
     humans, placed = [], []
 
     def ok(p):
@@ -115,7 +123,7 @@ def spawn_humans(scene, hcfg, res_m: float, rng: np.random.Generator, n: int,
         wp = None
         for _try in range(8):
             if kind == "oncoming" and L > 2.0:
-                P, _ = point_at_arc(robot_route, rng.uniform(max(2.5, 0.4 * L), max(2.6, L)))
+                P, _ = point_at_arc(robot_route, rng.uniform(max(2.5, 0.4 * L), max(2.6, L)), arc)
                 s = grid.node_xy[grid.node(P)]
                 if not ok(s):
                     continue
@@ -123,21 +131,27 @@ def spawn_humans(scene, hcfg, res_m: float, rng: np.random.Generator, n: int,
                 wp = to_anchor(robot_start[:2], direction=back / max(np.hypot(*back), 1e-9),
                                start=s)
             elif kind == "crossing" and L > 2.0:
-                arc = rng.uniform(1.5, min(L - 0.3, 7.0))
-                P, tang = point_at_arc(robot_route, arc)
+                s_arc = rng.uniform(1.5, min(L - 0.3, 7.0))
+                P, tang = point_at_arc(robot_route, s_arc, arc)
                 P = grid.node_xy[grid.node(P)]
-                dist = float(np.clip(arc * speed / (0.25 * speed_ratio) * rng.uniform(0.8, 1.2),
+                dist = float(np.clip(s_arc * speed / (0.25 * speed_ratio) * rng.uniform(0.8, 1.2),
                                      1.2, 5.0))
-                d = np.hypot(*(grid.node_xy - P).T)
-                cand = np.flatnonzero(np.abs(d - dist) < 0.6)
+                # nodes dist +- 0.6 m from P (the squared distance preselects a superset, cheaper than hypot)
+                rel = grid.node_xy - P
+                r2 = rel[:, 0] * rel[:, 0] + rel[:, 1] * rel[:, 1]
+                near = np.flatnonzero((r2 < (dist + 0.6 + 1e-6) ** 2) & (r2 > max(dist - 0.6 - 1e-6, 0.0) ** 2))
+                d = np.hypot(rel[near, 0], rel[near, 1])
+                ring = np.abs(d - dist) < 0.6
+                cand, d = near[ring], d[ring]           # ascending node ids, their distances
                 if len(cand) == 0:
                     continue
-                cand = rng.choice(cand, min(40, len(cand)), replace=False)
+                pick = rng.choice(len(cand), min(40, len(cand)), replace=False)
+                cand, d = cand[pick], d[pick]
                 vis = G.visible_from(grid, P, grid.node_xy[cand], component=True)
-                cand = cand[vis]
+                cand, d = cand[vis], d[vis]
                 if len(cand) == 0:
                     continue
-                dirs = (grid.node_xy[cand] - P) / d[cand, None]
+                dirs = (grid.node_xy[cand] - P) / d[:, None]
                 perp = np.abs(dirs @ tang)                         # 0 = perpendicular
                 s = grid.node_xy[cand[np.argmin(perp + rng.uniform(0, 0.4, len(cand)))]]
                 if not ok(s):

@@ -607,16 +607,20 @@ def depth_scan_batch(walls_list, poses, humans_list, xc: np.ndarray, max_depth_m
     """(n, R) float32: row i is `depth_scan(walls_list[i], poses[i], humans_list[i], ...)`, bit for bit.
 
     One set of numpy calls for n robots in n scenes (the training envs stepped in lockstep): every robot's
-    walls and pedestrians are concatenated, culled (walls wholly behind the camera or outside the rays' wedge)
-    and intersected with its own rays as one list, and the nearest hit is reduced per robot; every element
-    goes through the same floating-point operations whatever the other robots are."""
+    walls and pedestrians are concatenated into one list. A wall is intersected only with the rays of its
+    angular span (plus one ray of margin each side: the intersection decides): for a wall wholly in front of
+    the camera, the rays between its end points'; for one reaching behind it, the rays from its front end
+    point's to the side where it crosses the camera's lateral axis (every ray if it passes through the
+    camera); none for a wall wholly behind it. Each (wall, ray) and (pedestrian, ray) pair goes through the same
+    floating-point operations whatever the other robots are, and the nearest hit is kept per robot and ray.
+    `xc` ascending, as `ray_offsets` gives it."""
     n, r_n = len(poses), len(xc)
     cs = np.array([(math.cos(float(p[2])), math.sin(float(p[2]))) for p in poses], np.float64).reshape(n, 2)
     org = np.array([(float(p[0]), float(p[1])) for p in poses], np.float64).reshape(n, 2)
     c, s = cs[:, :1], cs[:, 1:]
-    dx = c + s * xc                                           # (n, R) as depth_scan's, per robot
-    dy = s - c * xc
-    best = np.full((n, r_n), float(max_depth_m))
+    dx = (c + s * xc).reshape(-1)                             # (n * R,) as depth_scan's, per robot
+    dy = (s - c * xc).reshape(-1)
+    best = np.full(n * r_n, float(max_depth_m))
     walls = [np.asarray(w, np.float64).reshape(-1, 2, 2) for w in walls_list]
     owner = np.repeat(np.arange(n), [len(w) for w in walls])
     if len(owner):
@@ -624,37 +628,48 @@ def depth_scan_batch(walls_list, poses, humans_list, xc: np.ndarray, max_depth_m
         co, so = c[owner], s[owner]                           # (S, 1)
         fwd = rel[..., 0] * co + rel[..., 1] * so
         left = rel[..., 1] * co - rel[..., 0] * so
-        k = max(float(np.abs(xc).max()), 1e-9)
-        keep = ~((fwd <= 0).all(1) | (left > k * fwd).all(1) | (-left > k * fwd).all(1))
-        rel, owner = rel[keep], owner[keep]
-        if len(owner):
-            wx, wy = rel[:, 0, 0:1], rel[:, 0, 1:2]           # (K, 1)
-            ex, ey = rel[:, 1, 0:1] - wx, rel[:, 1, 1:2] - wy
-            dxo, dyo = dx[owner], dy[owner]                   # (K, R)
+        ahead = fwd > 0
+        front = ahead[:, 0] & ahead[:, 1]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            q = left / fwd                                    # -xc of the ray through each end point
+            # a wall reaching behind the camera: the part in front runs from its front end point's ray to
+            # the side where it crosses the camera's lateral axis (left_x there)
+            f = np.where(ahead[:, :1], 0, 1)                  # index of the front end point
+            ff, fb = np.take_along_axis(fwd, f, 1)[:, 0], np.take_along_axis(fwd, 1 - f, 1)[:, 0]
+            lf, lb = np.take_along_axis(left, f, 1)[:, 0], np.take_along_axis(left, 1 - f, 1)[:, 0]
+            left_x = lf + ff / (ff - fb) * (lb - lf)
+        qf = np.take_along_axis(q, f, 1)[:, 0]
+        q_hi = np.where(front, np.maximum(q[:, 0], q[:, 1]), np.where(left_x < -1e-9, qf, np.inf))
+        q_lo = np.where(front, np.minimum(q[:, 0], q[:, 1]), np.where(left_x > 1e-9, qf, -np.inf))
+        lo = np.searchsorted(xc, -q_hi) - 1
+        hi = np.searchsorted(xc, -q_lo, side="right") + 1
+        span = np.where(ahead[:, 0] | ahead[:, 1], np.minimum(hi, r_n) - np.maximum(lo, 0), 0).clip(0)
+        wall = np.repeat(np.arange(len(owner)), span)         # one entry per (wall, ray) pair
+        if len(wall):
+            first = np.cumsum(span) - span - np.maximum(lo, 0)
+            idx = np.arange(len(wall)) - first[wall] + owner[wall] * r_n   # (robot, ray) of each pair
+            wx, wy = rel[:, 0, 0], rel[:, 0, 1]
+            ex, ey = (rel[:, 1, 0] - wx)[wall], (rel[:, 1, 1] - wy)[wall]
+            wx, wy = wx[wall], wy[wall]
+            dxo, dyo = dx[idx], dy[idx]
             den = dxo * ey - dyo * ex
             with np.errstate(divide="ignore", invalid="ignore"):
                 inv = 1.0 / den
                 t = (wx * ey - wy * ex) * inv
                 u = (dyo * wx - dxo * wy) * inv
-            hit = np.where((t > 1e-6) & (u >= 0.0) & (u <= 1.0), t, np.inf)
-            _min_into(best, hit, owner)
+            hit = (t > 1e-6) & (u >= 0.0) & (u <= 1.0)
+            np.minimum.at(best, idx[hit], t[hit])
     hums = [np.asarray(h, np.float64).reshape(-1, 2) for h in humans_list]
     owner = np.repeat(np.arange(n), [len(h) for h in hums])
     if len(owner):
         rel = np.concatenate(hums) - org[owner]
         rx, ry = rel[:, 0:1], rel[:, 1:2]                     # (N, 1)
         n2 = 1.0 + xc * xc                                    # (R,)
-        b = dx[owner] * rx + dy[owner] * ry
+        rows = owner[:, None] * r_n + np.arange(r_n)          # (N, R) (robot, ray) of each pair
+        b = dx[rows] * rx + dy[rows] * ry
         cc = rx * rx + ry * ry - human_radius_m * human_radius_m
         disc = b * b - n2 * cc
         th = (b - np.sqrt(np.maximum(disc, 0.0))) / n2
-        hit = np.where((disc > 0) & (th > 1e-6) & (cc > 0), th, np.inf)
-        _min_into(best, hit, owner)
-    return best.astype(np.float32)
-
-
-def _min_into(best: np.ndarray, hit: np.ndarray, owner: np.ndarray) -> None:
-    """best[i] = min(best[i], min over the rows j of `hit` with owner[j] == i); owner is sorted."""
-    starts = np.flatnonzero(np.r_[True, owner[1:] != owner[:-1]])
-    rows = owner[starts]
-    best[rows] = np.minimum(best[rows], np.minimum.reduceat(hit, starts, axis=0))
+        hit = (disc > 0) & (th > 1e-6) & (cc > 0)
+        np.minimum.at(best, rows[hit], th[hit])
+    return best.reshape(n, r_n).astype(np.float32)

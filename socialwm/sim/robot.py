@@ -139,10 +139,15 @@ class RobotPhysics:
 
     def _depenetrate(self, p: np.ndarray, fallback: np.ndarray) -> np.ndarray:
         """Push the centre out of any wall it is closer to than radius; if that fails, stay."""
+        probe = self.probe if self.probe is not None and self.probe.reach_m > self.radius_m else None
         for _ in range(4):
-            d = point_segment_distance(p[None], self.walls)[0]
-            k = int(np.argmin(d))
-            if d[k] >= self.radius_m - 1e-4:
+            if probe is not None:                      # exact within the probe's reach
+                dk, k = probe.nearest(float(p[0]), float(p[1]))
+            else:
+                d = point_segment_distance(p[None], self.walls)[0]
+                k = int(np.argmin(d))
+                dk = d[k]
+            if dk >= self.radius_m - 1e-4:
                 return p
             a, b = self.walls[k]
             ab = b - a
@@ -152,7 +157,9 @@ class RobotPhysics:
             nn = np.linalg.norm(n)
             n = n / nn if nn > 1e-9 else np.array([-ab[1], ab[0]]) / np.linalg.norm(ab)
             p = q + n * (self.radius_m + 1e-5)
-        if point_segment_distance(p[None], self.walls).min() >= self.radius_m - 1e-4:
+        d = probe.min_dist(float(p[0]), float(p[1])) if probe is not None else \
+            point_segment_distance(p[None], self.walls).min()
+        if d >= self.radius_m - 1e-4:
             return p
         return fallback
 
