@@ -64,6 +64,16 @@ def bench_sim(sim_cfg, size: int, steps: int, repeats: int, collect_cfg=None) ->
     return dict(size=size, steps_per_s=statistics.median(rates), runs=repeats, humans=cfg.humans.max_count)
 
 
+def _warm(cores, scenes: int) -> None:
+    """One episode start in every scene for every core, untimed: each core's per-scene state (its robot's
+    physics space, the pedestrians' ORCA obstacle tree) is then built, as it is after the first minute of
+    stage 05, and the timed steps measure the steady state rather than one-time set-up (16 lockstep cores
+    would pay it 16 times within a round of a few hundred steps each)."""
+    for core in cores:
+        for s in range(scenes):
+            core.reset(np.random.default_rng(s), scene_index=s)
+
+
 def _discrete_pursuit(follower, info, yaw_max: float) -> int:
     """The route follower's command as one of the Discrete(4) actions: turn while the heading error is large,
     else forward (stop when it would not move)."""
@@ -81,7 +91,8 @@ def bench_rl_env(sim_cfg, rl_cfg, steps: int, repeats: int, size: int = 128, loc
     `random` (uniform: short episodes, resets weigh more); interleaved, median of `repeats` rounds.
 
     The training env is timed twice: one env, and `lockstep` envs stepped together as stage 05 trains them
-    (train_rl.envs; one ray cast serves them all), as env steps per second in total."""
+    (train_rl.envs; one ray cast serves them all), as env steps per second in total. Every env is warmed
+    first (`_warm`: one untimed episode start per scene and core)."""
     from socialwm.baselines.route_follower import RouteFollower
     from socialwm.rl.env import TrainEnv, action_table, training_sim_config
     from socialwm.rl.rewards import falcon, habitat
@@ -98,6 +109,7 @@ def bench_rl_env(sim_cfg, rl_cfg, steps: int, repeats: int, size: int = 128, loc
             rand = np.random.default_rng(r).integers(0, 4, size=steps).tolist()
             follower, rng = RouteFollower(cfg.robot), np.random.default_rng(r)
             env = SocialNavEnv(rgb_cfg, mode="eval")
+            _warm([env.core], 8)
             _, info = env.reset(seed=r, options={"scene_index": int(rng.integers(8))})
             t0 = time.perf_counter()
             for k in range(steps):
@@ -110,9 +122,10 @@ def bench_rl_env(sim_cfg, rl_cfg, steps: int, repeats: int, size: int = 128, loc
             for row, fn in (("ppo_pointnav", habitat), ("falcon", falcon)):
                 for n in (1, lockstep):
                     key = row if n == 1 else f"{row}_lockstep"
-                    rates[(stream, key)].append(_time_train_env(TrainEnv(cfg, rl_cfg, n, 8, seed=r,
-                                                                         need_privileged=row == "falcon"),
-                                                                fn, stream, steps, r, yaw_max))
+                    train_env = TrainEnv(cfg, rl_cfg, n, 8, seed=r, need_privileged=row == "falcon")
+                    _warm(train_env.cores, 8)
+                    train_env.reset_all()
+                    rates[(stream, key)].append(_time_train_env(train_env, fn, stream, steps, r, yaw_max))
     med = {k: statistics.median(v) for k, v in rates.items()}
     return dict(size=size, rays=rl_cfg.depth_rays, runs=repeats, humans=cfg.humans.max_count, steps=steps,
                 lockstep=lockstep,
@@ -157,8 +170,9 @@ def rl_env_section(r: dict) -> list[str]:
             f"One env, and {r.get('lockstep', 1)} stepped together as stage 05 trains them (env steps/s in total), "
             f"on one core against the RGB env at {r['size']}x{r['size']} (eval mode) on the same Discrete(4) action "
             "streams: route pursuit (the route follower's commands as discrete actions) and uniform random "
-            f"(short episodes, resets weigh more); {r['steps']} steps, interleaved, median of {r['runs']} rounds; "
-            "goal: at least 3x the RGB env.", "",
+            f"(short episodes, resets weigh more); {r['steps']} steps, interleaved, median of {r['runs']} rounds, "
+            "every env warmed first (one untimed episode start per scene: its robot physics and pedestrian ORCA "
+            "obstacles built, as in a long training run); goal: at least 3x the RGB env.", "",
             md_table(["actions", "env", "steps/s (one core)", "ratio to RGB"], rows), ""]
 
 

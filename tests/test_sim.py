@@ -239,7 +239,8 @@ def test_route_follower_reaches_goal_without_humans():
 
 
 def test_replay_in_the_same_env_after_other_episodes_is_identical():
-    # per-scene caches (grids, wall probe, anchor routes, physics) must not leak state
+    # per-scene caches (grids, wall probe, anchor routes, physics, the pedestrians' ORCA simulators, which
+    # are reused for an episode with as many pedestrians) must not leak state
     cfg = SimConfig(humans=HumanConfig(min_count=6), split="train")
     core = SocialNavCore(cfg, "collect")
     follower = RouteFollower(cfg.robot)
@@ -258,9 +259,13 @@ def test_replay_in_the_same_env_after_other_episodes_is_identical():
     core.reset(np.random.default_rng(3), scene_index=1)
     spec = core.episode_spec()
     first = run(spec)
-    for s in range(3):                       # other episodes on the same scene, fewer humans
+    for s in range(3):                       # other episodes on the same scene, fewer humans, then as many
         other = dict(core.reset(np.random.default_rng(10 + s), scene_index=1) and core.episode_spec())
         run(dict(other, humans=other["humans"][:1 + s]))
+        run(dict(other, humans=(other["humans"] * 2)[:len(spec["humans"])]))
+    np.testing.assert_array_equal(run(spec), first)
+    fresh = SocialNavCore(cfg, "collect")
+    core = fresh
     np.testing.assert_array_equal(run(spec), first)
 
 

@@ -94,26 +94,6 @@ class ObsBuilder:
                                np.array([self.prev + 1], np.float32)])
 
 
-def _future_points(x: float, y: float, route: list, k: int, step_m: float, n: int) -> list:
-    """n points along a human's route ahead of (x, y), step_m apart (its path over its next n steps)."""
-    out, px, py, left = [], x, y, step_m
-    while len(out) < n:
-        if k >= len(route):
-            out.append((px, py))
-            continue
-        tx, ty = route[k]
-        seg = math.hypot(tx - px, ty - py)
-        if seg >= left:
-            px, py = px + (tx - px) * left / seg, py + (ty - py) * left / seg
-            out.append((px, py))
-            left = step_m
-        else:
-            left -= seg
-            px, py = tx, ty
-            k += 1
-    return out
-
-
 def privileged(core: SocialNavCore, n_max: int, n_future: int) -> dict:
     """The humans' state in the robot frame (training targets only): count (min(N, n_max)), pos (n_max, 2) of
     the nearest n_max, mask (n_max,), future (n_max, n_future, 2) their next path points, and for the reward
@@ -128,24 +108,48 @@ def privileged(core: SocialNavCore, n_max: int, n_future: int) -> dict:
     fut = np.zeros((n_max, n_future, 2), np.float32)
     mask = np.zeros(n_max, np.float32)
     path_hit = np.full(n, -1, np.int64)
-    slot_of = {int(h): j for j, h in enumerate(np.argsort(dists, kind="stable")[:n_max].tolist())}
-    n_fut = max(n_future, FUTURE_PENALTY_POINTS)
-    slots, pos_rows, fut_rows = [], [], []
+    if n == 0:
+        return {"count": 0, "pos": pos, "mask": mask, "future": fut, "dists": dists, "path_hit": path_hit}
+    hypot = math.hypot
+    step_s, routes, wp_index, speed = crowd.step_s, crowd._routes, crowd.wp_index, crowd._speed
+    flat = []
     for i, (hx, hy) in enumerate(hum.tolist()):
-        pts = _future_points(hx, hy, crowd._routes[i], crowd.wp_index[i], crowd._speed[i] * crowd.step_s, n_fut)
-        for t, (px, py) in enumerate(pts[:FUTURE_PENALTY_POINTS]):
-            if math.hypot(px - x, py - y) <= 0.05:
-                path_hit[i] = t
-                break
-        j = slot_of.get(i)
-        if j is not None:
-            slots.append(j)
-            pos_rows.append(((hx - x) * c + (hy - y) * s, -(hx - x) * s + (hy - y) * c))
-            fut_rows.append([((px - x) * c + (py - y) * s, -(px - x) * s + (py - y) * c) for px, py in pts[:n_future]])
-    if slots:
-        mask[slots] = 1.0
-        pos[slots] = pos_rows
-        fut[slots] = fut_rows
+        # the human's next path points, step_m apart along its route (its path over its next steps); the
+        # path penalty's FUTURE_PENALTY_POINTS only for a human near enough for one to come within 0.05 m
+        route, k, step_m = routes[i], wp_index[i], speed[i] * step_s
+        near = dists[i] <= FUTURE_PENALTY_POINTS * step_m + 0.05 + 1e-6
+        want = max(n_future, FUTURE_PENALTY_POINTS) if near else n_future
+        pts, px, py, left, last = [], hx, hy, step_m, len(route)
+        while len(pts) < want:
+            if k >= last:
+                pts.append((px, py))
+                continue
+            tx, ty = route[k]
+            seg = hypot(tx - px, ty - py)
+            if seg >= left:
+                px, py = px + (tx - px) * left / seg, py + (ty - py) * left / seg
+                pts.append((px, py))
+                left = step_m
+            else:
+                left -= seg
+                px, py = tx, ty
+                k += 1
+        if near:
+            for t in range(FUTURE_PENALTY_POINTS):
+                if hypot(pts[t][0] - x, pts[t][1] - y) <= 0.05:
+                    path_hit[i] = t
+                    break
+        for px, py in pts[:n_future]:
+            flat += (px, py)
+    order = np.argsort(dists, kind="stable")[:n_max]
+    m = len(order)
+    rel = np.array(flat, np.float64).reshape(n, n_future, 2)[order] - (x, y)   # (m, n_future, 2)
+    fut[:m, :, 0] = rel[..., 0] * c + rel[..., 1] * s
+    fut[:m, :, 1] = -rel[..., 0] * s + rel[..., 1] * c
+    rh = hum[order] - (x, y)
+    pos[:m, 0] = rh[:, 0] * c + rh[:, 1] * s
+    pos[:m, 1] = -rh[:, 0] * s + rh[:, 1] * c
+    mask[:m] = 1.0
     return {"count": min(n, n_max), "pos": pos, "mask": mask, "future": fut, "dists": dists, "path_hit": path_hit}
 
 
@@ -175,7 +179,12 @@ class TrainEnv:
         self.ep_len = np.zeros(n, np.int64)
         self.last_scan = np.zeros((n, cfg.depth_rays), np.float32)
         self.priv = [None] * n
-        self.obs = np.stack([self._reset(i) for i in range(n)])
+        self.reset_all()
+
+    def reset_all(self) -> np.ndarray:
+        """A fresh episode in every env (each from its own stream); the new observations (n, D)."""
+        self.obs = np.stack([self._reset(i) for i in range(self.n)])
+        return self.obs
 
     def _scan(self, i: int) -> np.ndarray:
         core = self.cores[i]

@@ -156,6 +156,7 @@ class SocialNavCore:
         self.cfg, self.mode = cfg, mode
         self._physics = {}             # scene_id -> RobotPhysics
         self._goal_fields = {}         # (scene_id, goal) -> Field, small LRU
+        self._rvo = {}                 # pedestrians' ORCA simulators, reused across episodes (Crowd)
         self.scene = None
 
     # ----------------------------------------------------------------- reset
@@ -214,7 +215,7 @@ class SocialNavCore:
         self.physics = self._physics[scene.scene_id]
         self.physics.reset(start_pose)
         self.crowd = Crowd(scene, cfg.humans, res, rc.step_s, rc.radius_m, episode["humans"],
-                           np.random.default_rng([int(episode["seed"]), 1]))
+                           np.random.default_rng([int(episode["seed"]), 1]), sims=self._rvo)
         self.humans = self.crowd.pos.copy()
         self.robot_vel = (0.0, 0.0)
         self.steps = 0

@@ -176,12 +176,15 @@ def spawn_humans(scene, hcfg, res_m: float, rng: np.random.Generator, n: int,
 class Crowd:
     """Humans of one episode. step(robot_xy, robot_vel) -> positions (N,2).
 
-    A fresh pyrvo simulator per episode: pyrvo's clear_agents() leaves its agent k-d tree
-    pointing at deleted agents (wrong neighbours once the agent count shrinks), so a
-    simulator is never reused."""
+    pyrvo's clear_agents() leaves its agent k-d tree pointing at deleted agents (wrong
+    neighbours once the agent count shrinks), so agents are never removed from a simulator.
+    Given `sims` (a dict its owner keeps across episodes), a simulator of the same scene, agent
+    count and ORCA settings is reused: its obstacles stay, and every agent's position, velocity,
+    preferred velocity, speed and radius are set as a fresh simulator's would be (the rest of an
+    ORCA agent's state is recomputed every step), which saves building the obstacle tree."""
 
     def __init__(self, scene, hcfg, res_m: float, step_s: float, robot_radius_m: float,
-                 spec: list, rng: np.random.Generator):
+                 spec: list, rng: np.random.Generator, sims: dict | None = None):
         self.scene, self.cfg, self.res_m, self.step_s = scene, hcfg, res_m, step_s
         self.walls = scene.walls
         self.grid = G.get_grid(scene, ROUTE_RADIUS_M, res_m)
@@ -204,19 +207,36 @@ class Crowd:
         self._anchor = [list(p) for p in self._xy]
         self._speed = self.speed.tolist()
         self._routes = [r.tolist() for r in self.routes]
-        sim = pyrvo.RVOSimulator()
-        sim.set_time_step(step_s)
-        sim.set_agent_defaults(hcfg.orca_neighbor_dist_m, 10, hcfg.orca_time_horizon_s, 1.0,
-                               self.radius_m, 2.0)
-        for poly in scene.polygons:
-            sim.add_obstacle([tuple(v) for v in poly])
-        sim.process_obstacles()
+        key = (scene.scene_id, self.n, float(step_s), float(hcfg.orca_neighbor_dist_m),
+               float(hcfg.orca_time_horizon_s), float(self.radius_m))
+        sim = sims.get(key) if sims is not None else None
+        if sim is None:
+            sim = pyrvo.RVOSimulator()
+            sim.set_time_step(step_s)
+            sim.set_agent_defaults(hcfg.orca_neighbor_dist_m, 10, hcfg.orca_time_horizon_s, 1.0,
+                                   self.radius_m, 2.0)
+            for poly in scene.polygons:
+                sim.add_obstacle([tuple(v) for v in poly])
+            sim.process_obstacles()
+            for _ in range(self.n + 1):
+                sim.add_agent(ROBOT_FAR)
+            if sims is not None:
+                if len(sims) > 64:
+                    sims.clear()
+                sims[key] = sim
         for i in range(self.n):
-            sim.add_agent(tuple(self._xy[i]))
+            sim.set_agent_position(i, tuple(self._xy[i]))
+            sim.set_agent_velocity(i, (0.0, 0.0))
+            sim.set_agent_pref_velocity(i, (0.0, 0.0))
             sim.set_agent_max_speed(i, self._speed[i] * 1.2)
-        self.robot_agent = sim.add_agent(ROBOT_FAR)
+            sim.set_agent_radius(i, self.radius_m)
+        self.robot_agent = ra = self.n
+        sim.set_agent_position(ra, ROBOT_FAR)
+        sim.set_agent_velocity(ra, (0.0, 0.0))
+        sim.set_agent_pref_velocity(ra, (0.0, 0.0))
+        sim.set_agent_max_speed(ra, 2.0)
         # humans' ORCA sees the robot as a disc of awareness * (robot radius + 0.2 m)
-        sim.set_agent_radius(self.robot_agent, max(self.awareness * (robot_radius_m + 0.2), 1e-3))
+        sim.set_agent_radius(ra, max(self.awareness * (robot_radius_m + 0.2), 1e-3))
         self.sim = sim
 
     def _stop_short(self, xy, new, rx, ry):
