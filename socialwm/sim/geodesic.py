@@ -262,24 +262,8 @@ class WallProbe:
         return best, best_k
 
     def min_dist(self, x: float, y: float) -> float:
-        H, W = self.shape
-        fc = (x - self.origin[0]) / self.res_m
-        fr = (y - self.origin[1]) / self.res_m
-        if not (0.0 <= fc < W and 0.0 <= fr < H):         # off the grid: every wall
-            return float(min_wall_distance(np.array([[x, y]]), self.walls)[0]) \
-                if len(self._segs) else float("inf")
-        best = float("inf")
-        for ax, ay, abx, aby, den, _ in self._near(int(fr) * W + int(fc)):
-            apx = x - ax
-            apy = y - ay
-            t = (apx * abx + apy * aby) / den
-            t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
-            dx = apx - t * abx
-            dy = apy - t * aby
-            d = math.sqrt(dx * dx + dy * dy)
-            if d < best:
-                best = d
-        return best
+        """The distance of `nearest`: exact whenever < reach_m, some value >= reach_m otherwise."""
+        return self.nearest(x, y)[0]
 
 
 def get_wall_probe(scene, res_m: float) -> WallProbe:
