@@ -65,13 +65,17 @@ def bench_sim(sim_cfg, size: int, steps: int, repeats: int, collect_cfg=None) ->
 
 
 def _warm(cores, scenes: int) -> None:
-    """One episode start in every scene for every core, untimed: each core's per-scene state (its robot's
-    physics space, the pedestrians' ORCA obstacle tree) is then built, as it is after the first minute of
+    """One episode start in every scene for every core, untimed, and every scene's anchor-to-anchor
+    pedestrian routes: each core's per-scene state (its robot's physics space, the pedestrians' ORCA
+    obstacle tree) and the scenes' route caches are then built, as they are after the first minute of
     stage 05, and the timed steps measure the steady state rather than one-time set-up (16 lockstep cores
-    would pay it 16 times within a round of a few hundred steps each)."""
+    would pay theirs 16 times within a round of a few hundred steps each)."""
+    from socialwm.sim.humans import warm_anchor_routes
+
     for core in cores:
         for s in range(scenes):
             core.reset(np.random.default_rng(s), scene_index=s)
+            warm_anchor_routes(core.scene, core.cfg.grid_res_m)
 
 
 def _discrete_pursuit(follower, info, yaw_max: float) -> int:
@@ -171,8 +175,9 @@ def rl_env_section(r: dict) -> list[str]:
             f"on one core against the RGB env at {r['size']}x{r['size']} (eval mode) on the same Discrete(4) action "
             "streams: route pursuit (the route follower's commands as discrete actions) and uniform random "
             f"(short episodes, resets weigh more); {r['steps']} steps, interleaved, median of {r['runs']} rounds, "
-            "every env warmed first (one untimed episode start per scene: its robot physics and pedestrian ORCA "
-            "obstacles built, as in a long training run); goal: at least 3x the RGB env.", "",
+            "every env warmed first (one untimed episode start per scene, and the scenes' anchor-to-anchor pedestrian "
+            "routes: its robot physics, pedestrian ORCA obstacles and route cache built, as in a long training run); "
+            "goal: at least 3x the RGB env.", "",
             md_table(["actions", "env", "steps/s (one core)", "ratio to RGB"], rows), ""]
 
 

@@ -69,6 +69,15 @@ def anchor_route(scene, res_m: float, j: int, k: int) -> np.ndarray:
     return wp
 
 
+def warm_anchor_routes(scene, res_m: float) -> None:
+    """Compute and cache every anchor-to-anchor route of a scene (what a long run ends up with; each is
+    otherwise computed the first time a pedestrian needs it)."""
+    for j in range(N_ANCHORS):
+        for k in range(N_ANCHORS):
+            if j != k:
+                anchor_route(scene, res_m, j, k)
+
+
 def arc_table(wp: np.ndarray) -> tuple:
     """(segments (K-1, 2), their lengths, cumulative arc lengths as a list) of polyline wp (K,2), for
     point_at_arc on one polyline many times."""
