@@ -72,10 +72,13 @@ def _warm(cores, scenes: int) -> None:
     would pay theirs 16 times within a round of a few hundred steps each)."""
     from socialwm.sim.humans import warm_anchor_routes
 
+    built = {}
     for core in cores:
         for s in range(scenes):
             core.reset(np.random.default_rng(s), scene_index=s)
-            warm_anchor_routes(core.scene, core.cfg.grid_res_m)
+            built[core.scene.scene_id] = (core.scene, core.cfg.grid_res_m)
+    for scene, res_m in built.values():
+        warm_anchor_routes(scene, res_m)
 
 
 def _discrete_pursuit(follower, info, yaw_max: float) -> int:
