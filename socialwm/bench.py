@@ -99,7 +99,7 @@ def bench_rl_env(sim_cfg, rl_cfg, steps: int, repeats: int, size: int = 128, loc
 
     The training env is timed twice: one env, and `lockstep` envs stepped together as stage 05 trains them
     (train_rl.envs; one ray cast serves them all), as env steps per second in total. Every env is warmed
-    first (`_warm`: one untimed episode start per scene and core)."""
+    first (`_warm`: one untimed episode start per scene and core, and every scene's anchor-to-anchor routes)."""
     from socialwm.baselines.route_follower import RouteFollower
     from socialwm.rl.env import TrainEnv, action_table, training_sim_config
     from socialwm.rl.rewards import falcon, habitat

@@ -641,12 +641,12 @@ def depth_scan_batch(walls_list, poses, humans_list, xc: np.ndarray, max_depth_m
         qf = np.take_along_axis(q, f, 1)[:, 0]
         q_hi = np.where(front, np.maximum(q[:, 0], q[:, 1]), np.where(left_x < -1e-9, qf, np.inf))
         q_lo = np.where(front, np.minimum(q[:, 0], q[:, 1]), np.where(left_x > 1e-9, qf, -np.inf))
-        lo = np.searchsorted(xc, -q_hi) - 1
-        hi = np.searchsorted(xc, -q_lo, side="right") + 1
-        span = np.where(ahead[:, 0] | ahead[:, 1], np.minimum(hi, r_n) - np.maximum(lo, 0), 0).clip(0)
+        lo = np.maximum(np.searchsorted(xc, -q_hi) - 1, 0)
+        hi = np.minimum(np.searchsorted(xc, -q_lo, side="right") + 1, r_n)
+        span = np.where(ahead[:, 0] | ahead[:, 1], hi - lo, 0).clip(0)
         wall = np.repeat(np.arange(len(owner)), span)         # one entry per (wall, ray) pair
         if len(wall):
-            first = np.cumsum(span) - span - np.maximum(lo, 0)
+            first = np.cumsum(span) - span - lo
             idx = np.arange(len(wall)) - first[wall] + owner[wall] * r_n   # (robot, ray) of each pair
             wx, wy = rel[:, 0, 0], rel[:, 0, 1]
             ex, ey = (rel[:, 1, 0] - wx)[wall], (rel[:, 1, 1] - wy)[wall]
