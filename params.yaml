@@ -248,6 +248,7 @@ eval:                      # stages 06 / 07: closed loop, no keep-out gate (docs
   diag_costs: [cosine_flat, cosine_token, mse]  # eq. 10 flattened cosine | mean per-token cosine | MSE (DINO-WM / LeWM)
   diag_spaces: [encoder, planner]  # frozen encoder tokens | the planner's latents (world-model projector)
   diag_states: 8                   # logged planning steps per image goal whose K candidates are ranked (0 = none)
+  diag_route_states: 20            # on-route states whose fixed chunks each world model ranks (0 = none)
   diag_batch: 64                   # views per encoder batch
   diag_bootstrap: 1000             # resamples of the landscape's and rankings' intervals (SR rates: metrics.json's)
 
@@ -385,7 +386,8 @@ profiles:
          dyn_batch: 4, dyn_seq: 8}
     train_rl: {total_steps: 1024, envs: 4, scenes: 2, checkpoint_every: 4, progress: 0}
     planner: {candidates: 4, calibration_chunks: 200}
-    eval: {episodes: 3, transfer_episodes: 2, image_episodes: 2, workers: 2, plot_episodes: 2, progress: false}
+    eval: {episodes: 3, transfer_episodes: 2, image_episodes: 2, workers: 2, plot_episodes: 2, progress: false,
+           diag_route_states: 3}
     ablations: {cem: {samples: 8, iterations: 2, elites: 2}}
     diffusion: {channels: [16, 32], n_groups: 4, cond_dim: 32, time_emb_dim: 16, train_steps: 20, inference_steps: 4}
     train_diffusion: {epochs: 1, batch_size: 32, val_windows: 50, eval_k: 4, progress: false}
@@ -422,9 +424,10 @@ profiles:
     # 16 episodes per worker in lockstep: 1.7x the per-episode runner's episode-steps/s at this model size
     # (8: 1.6x; the encoder and the world model are compute-bound on a CPU core, docs/benchmarks.md)
     # image-goal diagnostics: the cost landscape around the goal and 3 route nodes of 5 test routes on a
-    # 0.2 m grid, and the three-way candidate ranking at 100 logged planning steps per image goal
+    # 0.2 m grid, the three-way candidate ranking at 100 logged planning steps per image goal, and the fixed
+    # chunks at 100 on-route states (~20 s)
     eval: {transfer_episodes: 50, image_episodes: 0, batch_episodes: 16, diag_landscape_episodes: 5,
-           diag_landscape_nodes: 3, diag_step_m: 0.2, diag_states: 100}
+           diag_landscape_nodes: 3, diag_step_m: 0.2, diag_states: 100, diag_route_states: 100}
     # 10 episodes per closed-loop ablation row (the first 10 of the image goals'); CEM at 16 / 2 / 4 is ~3x the
     # CVAE's planning cost here (LeWM's 300 / 30 / 30 would take ~1 min per step on 2 cores)
     ablations: {episodes: 10, cem: {samples: 16, iterations: 2, elites: 4}}

@@ -202,3 +202,65 @@ def test_the_report_section_goes_before_the_paper_differences_once(tmp_path):
     assert "| Social-WM | 2 | 50.0 [" in text and "0.45 [" in text                # SR@0.2, median closest approach
     assert "imagined (world model) vs oracle (geodesic) | 100.0 [100.0, 100.0] | 50.0 |" in text
     assert (tmp_path / "figures" / "eval_image_subgoal_progress.png").is_file()
+
+
+def test_route_states_keep_histories_on_one_straight_segment():
+    from socialwm.eval import route_chunks
+
+    route = np.array([[0.0, 0.0], [3.0, 0.0], [3.0, 3.0]])          # a corner at arc 3 m
+    arcs = np.array([0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
+    states = route_chunks.route_states(route, arcs, ahead_m=1.0, history=4, step_m=0.2)
+    # node 1: the history would start before the route; node 5 (arc 5): now at 4.0, oldest at 3.4, on the 2nd leg
+    assert [k for k, _ in states] == [2, 3, 5, 6]
+    k, poses = states[1]                                            # node 3 at arc 3: now at 2.0 on the first leg
+    assert poses.shape == (4, 3) and poses[-1] == pytest.approx([2.0, 0.0, 0.0])
+    assert np.diff(poses[:, 0]) == pytest.approx([0.2] * 3)
+    _, poses = states[2]
+    assert poses[-1] == pytest.approx([3.0, 1.0, math.pi / 2]) and poses[0] == pytest.approx([3.0, 0.4, math.pi / 2])
+    assert route_chunks.route_states(route, arcs, 1.0, 8, 0.2)[0][0] == 3   # a longer history drops node 2
+
+
+def test_route_chunk_summary_counts_best_chunks_and_agreement():
+    from socialwm.eval import route_chunks
+
+    names = ["stand", "forward", "turn_left"]
+    truth = np.array([[0.5, 0.1, 0.9], [0.6, 0.2, 0.4], [0.9, 0.0, 0.3], [0.4, 0.2, 0.8]])
+    imagined = {"social_wm": np.array([[0.2, 0.3, 0.1]] * 4), "latent_wm": truth + 0.05}
+    out = route_chunks.summarize(names, {m: truth for m in imagined}, imagined, n_boot=100)
+    assert out["states"] == 4 and out["chance"] == pytest.approx(1 / 3)
+    assert out["models"]["social_wm"]["top1_vs_true"] == 0.0
+    assert out["models"]["social_wm"]["imagined"]["best_share"] == {"stand": 0.0, "forward": 0.0, "turn_left": 1.0}
+    assert out["models"]["latent_wm"]["top1_vs_true"] == 1.0 and out["models"]["latent_wm"]["ci95"] == [1.0, 1.0]
+    assert out["models"]["latent_wm"]["true"]["best_share"]["forward"] == 1.0
+    assert out["models"]["latent_wm"]["true"]["mean_cost"]["stand"] == pytest.approx(0.6)
+
+
+def test_true_views_rank_forward_first_on_a_straight_route(encoder):
+    """Test-profile scene, no world model: on the route 1 m before a node, facing it, the rendered views
+    after a forward chunk match the node image better than standing or turning away."""
+    from socialwm.eval import route_chunks
+    from socialwm.eval.topomap import TopologicalMemory, render_node_images
+    from socialwm.kinematics import integrate_chunk
+    from socialwm.planner.select import image_cost
+    from socialwm.sim.config import CameraConfig, HumanConfig, SimConfig
+    from socialwm.sim.env import SocialNavEnv
+
+    cam = CameraConfig(width=48, height=48)
+    cfg = SimConfig(split="test", n_scenes=2, camera=cam, humans=HumanConfig(min_count=0, max_count=0))
+    env = SocialNavEnv(cfg, mode="eval", render_obs=True)
+    kinds = route_chunks.chunks(cfg.robot, 4)
+    names = list(kinds)
+    wins = []
+    for seed in range(4):
+        _, info = env.reset(seed=seed, options={"scene_index": seed % 2})
+        memory = TopologicalMemory.from_route(info["route"], 1.0)
+        z_nodes = landscape.encode(render_node_images(memory, env.scene, cam, env.scene.family), encoder)
+        for node, poses in route_chunks.route_states(info["route"], memory.arc_m, 1.0, 3, 0.2):
+            ends = integrate_chunk(torch.tensor(np.stack([kinds[n] for n in names])), torch.as_tensor(poses[-1]))
+            views = landscape.render_views(ends[:, 1:].reshape(-1, 3).numpy(), env.scene, cam, env.scene.family)
+            z = landscape.encode(views, encoder).view(len(names), 4, *z_nodes.shape[1:])
+            cost = image_cost(z, z_nodes[node]).numpy()
+            wins.append(cost[names.index("forward")] < min(cost[names.index(n)] for n in
+                                                            ("stand", "back", "turn_left", "turn_right")))
+    env.close()
+    assert len(wins) >= 5 and np.mean(wins) >= 0.8, wins

@@ -285,3 +285,24 @@ def test_bad_config_and_missing_checkpoint_fail_with_a_clear_message(tmp_path):
         TrainWMConfig(variants=("social_wm", "nope"))
     with pytest.raises(FileNotFoundError, match="stage 03"):
         load_world_model(tmp_path / "missing.pt")
+
+
+def test_action_use_is_one_for_an_action_blind_model_and_larger_for_one_that_uses_the_chunk(data):
+    """The diagnostic's action use: rollouts with another rollout's chunk against their own chunk."""
+    val = open_split(*data, "val", with_humans=True)
+    blind = WorldModel(TINY, val[0].tokens.shape[-1], val[0].tokens.shape[1], LOW, HIGH).eval()
+    torch.manual_seed(0)
+    for p in blind.predictor.parameters():                       # a predictor that changes the latent ...
+        p.data.normal_(0, 0.3)
+    for p in blind.predictor.action_emb.parameters():            # ... without reading the action
+        p.data.zero_()
+    p_blind = run_diagnostic(blind, val)[0]["prediction_mse"]
+    assert p_blind["action_use_h_step"] == pytest.approx(1.0, abs=1e-6)
+    assert p_blind["other_chunk_per_step"] == pytest.approx(p_blind["per_step"], rel=1e-6)
+    seeing = WorldModel(TINY, val[0].tokens.shape[-1], val[0].tokens.shape[1], LOW, HIGH).eval()
+    torch.manual_seed(0)
+    for p in seeing.predictor.parameters():
+        p.data.normal_(0, 0.3)
+    p_seeing = run_diagnostic(seeing, val)[0]["prediction_mse"]
+    assert abs(p_seeing["action_use_h_step"] - 1.0) > 1e-3
+

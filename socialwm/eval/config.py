@@ -43,8 +43,10 @@ class EvalConfig:
     the node's yaw + each of `diag_yaws_deg`; diag_costs: the costs scored (socialwm.eval.landscape.COSTS);
     diag_spaces: the latent spaces ('encoder' tokens, 'planner' latents after the projector);
     diag_states: logged planning steps per image goal whose K candidates are ranked three ways (0 =
-    none); diag_batch: views per encoder batch; diag_bootstrap: resamples of the landscape's and the
-    rankings' intervals (the SR rates use metrics.json's resampling).
+    none); diag_route_states: on-route states where fixed chunks are ranked on each stage-03 world model's
+    imagination and on the true views (socialwm.eval.route_chunks; 0 = none); diag_batch: views per
+    encoder batch; diag_bootstrap: resamples of the landscape's and the rankings' intervals (the SR rates
+    use metrics.json's resampling).
     """
 
     episodes: int = field(default=100, metadata={"min": 1, "max": 100000})
@@ -68,6 +70,7 @@ class EvalConfig:
     diag_costs: tuple[str, ...] = ("cosine_flat", "cosine_token", "mse")
     diag_spaces: tuple[str, ...] = ("encoder", "planner")
     diag_states: int = field(default=8, metadata={"min": 0, "max": 100000})
+    diag_route_states: int = field(default=20, metadata={"min": 0, "max": 100000})
     diag_batch: int = field(default=64, metadata={"min": 1, "max": 4096})
     diag_bootstrap: int = field(default=1000, metadata={"min": 1, "max": 100000})
 

@@ -1,6 +1,6 @@
 """Image-goal diagnostics (stage 07, docs/metrics.md): why image-goal episodes fail, from their logs.
 
-Three parts, each written to artifacts/<p>/eval_image/diagnostics.json:
+Four parts, each written to artifacts/<p>/eval_image/diagnostics.json:
 
 - approach: per goal setting and method, the episodes' closest approach to the final goal, the SR
   within wider radii and the progress along the topological memory's nodes, from the npz logs
@@ -14,7 +14,9 @@ Three parts, each written to artifacts/<p>/eval_image/diagnostics.json:
   poses (a static scene: no pedestrians), and the oracle (the geodesic progress of the end pose
   toward the subgoal). The planner's latent history is rebuilt by replaying the episode in the env
   with its logged actions (the env replays an episode exactly; the replay's largest pose deviation
-  from the log is reported); the candidates are fresh draws (the planner's own draws are not logged).
+  from the log is reported); the candidates are fresh draws (the planner's own draws are not logged);
+- route_chunks: fixed chunks at ideal on-route states, ranked on each stage-03 world model's
+  imagination and on the true views (`socialwm.eval.route_chunks`): the world model in isolation.
 """
 from __future__ import annotations
 
@@ -24,7 +26,7 @@ import numpy as np
 import torch
 
 from socialwm import io
-from socialwm.eval import landscape
+from socialwm.eval import landscape, route_chunks
 from socialwm.eval.goals import SUBGOAL_GOALS
 from socialwm.metrics import aggregate_approach, approach_from_npz, bootstrap_ci, progress_curve
 
@@ -264,7 +266,7 @@ def run(setup, goals, tau: float | None, log=None) -> dict:
     for goal, d in dirs.items():
         # the intervals of metrics.json: `aggregate`'s resampling (1000, seed 0), shared with SR
         out["approach"][goal] = {"social_wm": approach(d, th, ev.subgoal_spacing_m, ev.diag_radii_m)}
-    if not (ev.diag_states or ev.diag_landscape_episodes):
+    if not (ev.diag_states or ev.diag_landscape_episodes or ev.diag_route_states):
         return out
     policy = build_social_wm(sim, setup.encoder, planner_cfg=setup.planner, tau=tau, jpeg_quality=setup.jpeg_quality,
                              **checkpoints(setup.artifacts))
@@ -273,6 +275,13 @@ def run(setup, goals, tau: float | None, log=None) -> dict:
         if log:
             log.info("diagnostics: cost landscape on %d episode(s)", ev.diag_landscape_episodes)
         out["landscape"] = landscapes(episode_logs(source), sim, space_encoders(policy), ev, ev.subgoal_spacing_m)
+    if ev.diag_route_states:
+        source = next((d for g, d in dirs.items() if g in SUBGOAL_GOALS), next(iter(dirs.values())))
+        if log:
+            log.info("diagnostics: fixed chunks at %d on-route state(s)", ev.diag_route_states)
+        out["route_chunks"] = route_chunks.probe(policy, world_models(setup, policy), episode_logs(source), sim,
+                                                 ev.diag_route_states, ev.subgoal_spacing_m,
+                                                 n_boot=ev.diag_bootstrap, seed=ev.seed)
     if ev.diag_states:
         for goal, d in dirs.items():
             specs = {s["episode_id"]: s for s in episodes_for(setup, "home", goal)}
@@ -280,6 +289,19 @@ def run(setup, goals, tau: float | None, log=None) -> dict:
                 log.info("diagnostics: candidate rankings at %d state(s) of %s", ev.diag_states, goal)
             out["ranking"][goal] = rankings(policy, episode_logs(d), specs, sim, goal, ev, ev.subgoal_spacing_m)
     return out
+
+
+def world_models(setup, policy) -> dict:
+    """The planner's world model ('social_wm') and every other stage-03 variant whose checkpoint exists."""
+    from socialwm.wm.config import VARIANTS
+    from socialwm.wm.model import load_world_model
+
+    models = {"social_wm": policy.wm}
+    for variant in VARIANTS:
+        path = setup.artifacts / "train_wm" / variant / "model.pt"
+        if variant not in models and path.is_file():
+            models[variant] = load_world_model(path, map_location=policy.device).eval()
+    return models
 
 
 def write(path: Path, diag: dict) -> dict:

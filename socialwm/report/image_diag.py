@@ -104,6 +104,30 @@ def fidelity_line(rank: dict) -> list[str]:
             f"(mean over states and candidates; the scene of the rendered views has no pedestrians): {steps}.", ""]
 
 
+CHUNK_LABELS = {"stand": "stand", "forward_half": "forward, half speed", "forward": "forward", "back": "back off",
+                "step_left": "step left", "step_right": "step right", "turn_left_half": "turn left, half rate",
+                "turn_right_half": "turn right, half rate", "turn_left": "turn left", "turn_right": "turn right",
+                "forward_left": "forward + left", "forward_right": "forward + right"}
+
+
+def route_chunk_lines(rc: dict) -> list[str]:
+    """The fixed-chunk section: how often each chunk ranks first, truly and in each world model's imagination."""
+    models = rc.get("models", {})
+    if not rc.get("states") or not models:
+        return []
+    names = rc["chunks"]
+    first = next(iter(models.values()))
+    header = ["chunk", "best on the true views %"] + [f"best in {m}'s imagination %" for m in models]
+    rows = [[CHUNK_LABELS.get(n, n), pct(first["true"]["best_share"].get(n))]
+            + [pct(x["imagined"]["best_share"].get(n)) for x in models.values()] for n in names]
+    agree = "; ".join(f"{m} {_interval(x['top1_vs_true'], x.get('ci95'), pct)} %" for m, x in models.items())
+    return ["### Fixed chunks on the route (the world model alone)", "",
+            f"{rc['states']} ideal states ({rc['how']}). Each chunk holds one action for the H steps. The true "
+            "column is the planner's (social_wm) latent space; each model's agreement is with the true ranking in "
+            f"its own space. Top-1 agreement with the true views: {agree} (chance {pct(rc['chance'])} %).", "",
+            md_table(header, rows), ""]
+
+
 def section_lines(diag: dict, goal: str, fig_dir: Path, name: str, dpi: int = 90) -> list[str]:
     """The diagnostics section of one image goal's report (markdown lines)."""
     lines = [TITLE, "", "From `eval_image/diagnostics.json` (docs/metrics.md). The headline SR stays at the "
@@ -141,6 +165,8 @@ def section_lines(diag: dict, goal: str, fig_dir: Path, name: str, dpi: int = 90
                   + ("subgoal node." if "subgoal" in goal else "goal.") + " Every candidate counts (no admissibility "
                   "mask), except in the last row: the candidate the planner would execute (its admissible choice "
                   "under tau, over the states with one).", "", ranking_table(rank), ""] + fidelity_line(rank)
+    if "subgoal" in goal or "image_subgoal" not in diag.get("approach", {}):
+        lines += route_chunk_lines(diag.get("route_chunks", {}))
     return lines
 
 

@@ -88,6 +88,16 @@ def _f(x, digits=3):
     return "n/a" if x is None else f"{x:.{digits}f}"
 
 
+def _action_use_lines(p: dict) -> list[str]:
+    """How much the imagination depends on the action chunk it is given."""
+    if p.get("action_use_h_step") is None:
+        return []
+    return [f"Action use: the same contexts rolled out with another rollout's action chunk give an H-step error of "
+            f"{p['other_chunk_h_step']:.4f}, {_f(p['action_use_h_step'])}x the error with their own chunk (1.0 = "
+            "the imagination ignores the chunk the planner scores; the image goals' cost compares candidates by "
+            "their imagined latents alone, docs/metrics.md).", ""]
+
+
 def write_report(report_dir, profile: str, histories: dict, diagnostics: dict, arrays: dict, settings: dict) -> Path:
     """diagnostics / arrays: {variant: run_diagnostic output}; settings: model / data facts for the notes."""
     report_dir = Path(report_dir)
@@ -109,11 +119,12 @@ def write_report(report_dir, profile: str, histories: dict, diagnostics: dict, a
     p = d["prediction_mse"]
     variants = md_table(
         ["variant", "AUROC all", "AUROC easy", "AUROC hard", "ID MAE free", "imagined AUROC (all H steps)",
-         "imagined AUROC (step 1)", "1-step MSE / copy-last", "H-step MSE / copy-last"],
+         "imagined AUROC (step 1)", "1-step MSE / copy-last", "H-step MSE / copy-last", "action use (H steps)"],
         [[v, _f(x["auroc"]["all"]), _f(x["auroc"]["easy"]), _f(x["auroc"]["hard"]), _f(x["id_mae_free"]),
           _f(x["imagined"]["auroc_all_steps"]), _f(x["imagined"]["auroc_first_step"]),
           f"{x['prediction_mse']['one_step']:.4f} / {x['prediction_mse']['copy_last_one_step']:.4f}",
-          f"{x['prediction_mse']['h_step']:.4f} / {x['prediction_mse']['copy_last_h_step']:.4f}"]
+          f"{x['prediction_mse']['h_step']:.4f} / {x['prediction_mse']['copy_last_h_step']:.4f}",
+          _f(x["prediction_mse"].get("action_use_h_step"))]
          for v, x in diagnostics.items()])
     text = [
         f"# Latent world model and the realizable-action residual (profile `{profile}`)", "",
@@ -136,6 +147,7 @@ def write_report(report_dir, profile: str, histories: dict, diagnostics: dict, a
         f"Latent prediction error (mean squared error per latent dimension): one step {p['one_step']:.4f} vs "
         f"copy-last {p['copy_last_one_step']:.4f} (ratio {_f(p['ratio_one_step'])}); H={p['horizon']} steps "
         f"{p['h_step']:.4f} vs copy-last {p['copy_last_h_step']:.4f} (ratio {_f(p['ratio_h_step'])}).", "",
+        *_action_use_lines(p),
         f"![ROC curves]({Path('figures') / roc})", "", f"![residual histograms]({Path('figures') / hist})", "",
         "## Variants (realizable-action ablation, transition level)", "", variants, "",
         "## Training", "", f"![loss curves]({Path('figures') / curves})", "",

@@ -54,7 +54,7 @@ def run_diagnostic(model: WorldModel, shards: list[Shard], conflict_radius_m: fl
     H = model.cfg.horizon_len
     obs = {k: [] for k in ("resid", "blocked", "episode", "abs_err", "abs_err_phys", "deficit")}
     img = {k: [] for k in ("resid", "blocked", "step", "episode")}
-    pred_err, copy_err = np.zeros(H), np.zeros(H)
+    pred_err, copy_err, other_err = np.zeros(H), np.zeros(H), np.zeros(H)
     n_windows, episodes_seen, conflict = 0, 0, []
     for shard in shards:
         if max_episodes and episodes_seen >= max_episodes:
@@ -65,7 +65,7 @@ def run_diagnostic(model: WorldModel, shards: list[Shard], conflict_radius_m: fl
         conflict.extend(_conflict_rate(shard, conflict_radius_m)[:keep])
         _observed_transitions(model, shard, z, keep, episodes_seen, device, 4 * batch, obs)
         n_windows += _imagined_transitions(model, shard, z, keep, episodes_seen, device, batch, img,
-                                           pred_err, copy_err)
+                                           pred_err, copy_err, other_err)
         episodes_seen += keep
     obs = {k: np.concatenate(v) if v else np.zeros(0) for k, v in obs.items()}
     img = {k: np.concatenate(v) if v else np.zeros(0) for k, v in img.items()}
@@ -83,7 +83,7 @@ def run_diagnostic(model: WorldModel, shards: list[Shard], conflict_radius_m: fl
         "id_mae_free_per_axis_physical": {axis: _mean_or_none(obs["abs_err_phys"].reshape(-1, 3)[~blocked, i])
                                           for i, axis in enumerate(("fwd_m", "lat_m", "yaw_rad"))},
         "imagined": _imagined_summary(img, n_windows, model.cfg.history_len, H),
-        "prediction_mse": _prediction_mse(pred_err, copy_err, n_windows, H),
+        "prediction_mse": _prediction_mse(pred_err, copy_err, n_windows, H, other_err),
     }
     point, ci = auroc_interval(obs["resid"], blocked, ep, n_boot)
     summary["auroc_interval"] = {"auroc": point, "ci95": ci, "n_boot": int(n_boot),
@@ -116,11 +116,13 @@ def _observed_transitions(model: WorldModel, shard: Shard, z: torch.Tensor, keep
 
 
 def _imagined_transitions(model: WorldModel, shard: Shard, z: torch.Tensor, keep: int, first_episode: int,
-                          device, batch: int, out: dict, pred_err: np.ndarray, copy_err: np.ndarray) -> int:
+                          device, batch: int, out: dict, pred_err: np.ndarray, copy_err: np.ndarray,
+                          other_err: np.ndarray) -> int:
     """Contexts of T frames every H frames of the shard's first `keep` episodes, the nominal actions
     rolled out H steps: appends each imagined step's residual, label, step and episode to out, adds
-    the summed per-step latent MSE of the rollout and of copy-the-last-latent to pred_err / copy_err
-    (H,); returns the number of rollouts."""
+    the summed per-step latent MSE of the rollout, of copy-the-last-latent and of the same context
+    rolled out with another rollout's action chunk (the next one in the batch; the action use) to
+    pred_err / copy_err / other_err (H,); returns the number of rollouts."""
     T, H = model.cfg.history_len, model.cfg.horizon_len
     starts = []
     for e in range(keep):
@@ -145,6 +147,8 @@ def _imagined_transitions(model: WorldModel, shard: Shard, z: torch.Tensor, keep
         z_true = z[torch.from_numpy(fut + 1)]
         pred_err += (z_fut - z_true).square().mean(dim=(2, 3)).sum(0).cpu().numpy()
         copy_err += (z_ctx[:, -1:] - z_true).square().mean(dim=(2, 3)).sum(0).cpu().numpy()
+        z_other = model.rollout(z_ctx, a_ctx, torch.roll(a_fut, 1, dims=0)).float()
+        other_err += (z_other - z_true).square().mean(dim=(2, 3)).sum(0).cpu().numpy()
     return len(starts)
 
 
@@ -196,14 +200,21 @@ def _imagined_summary(img: dict, n_windows: int, T: int, H: int) -> dict:
     }
 
 
-def _prediction_mse(pred_err: np.ndarray, copy_err: np.ndarray, n_windows: int, H: int) -> dict:
-    """Mean squared latent error per step of the rollouts and of copy-the-last-latent, and their ratios."""
+def _prediction_mse(pred_err: np.ndarray, copy_err: np.ndarray, n_windows: int, H: int,
+                    other_err: np.ndarray | None = None) -> dict:
+    """Mean squared latent error per step of the rollouts and of copy-the-last-latent, and their ratios;
+    with other_err, the rollouts of another rollout's action chunk: `action_use_h_step` is their H-step error
+    over the rollouts' own (1.0: the imagination does not depend on the chunk the planner scores)."""
     n = max(n_windows, 1)
     p = {"one_step": float(pred_err[0] / n), "h_step": float(pred_err[-1] / n),
          "copy_last_one_step": float(copy_err[0] / n), "copy_last_h_step": float(copy_err[-1] / n),
          "per_step": (pred_err / n).tolist(), "copy_last_per_step": (copy_err / n).tolist(), "horizon": H}
     p["ratio_one_step"] = p["one_step"] / p["copy_last_one_step"] if p["copy_last_one_step"] else None
     p["ratio_h_step"] = p["h_step"] / p["copy_last_h_step"] if p["copy_last_h_step"] else None
+    if other_err is not None:
+        p["other_chunk_per_step"] = (other_err / n).tolist()
+        p["other_chunk_h_step"] = float(other_err[-1] / n)
+        p["action_use_h_step"] = p["other_chunk_h_step"] / p["h_step"] if p["h_step"] else None
     return p
 
 
