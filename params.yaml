@@ -111,6 +111,7 @@ train_wm:                  # stage 03
   lambda_sig: 0.1
   lambda_id: 0.1
   lambda_id_imagined: 0.0
+  id_imagined_detach: false # true: that term trains the ID head only, not the predictor (docs/method.md)
   sigreg_projections: 256
   sigreg_knots: 17
   sigreg_t_max: 3.0

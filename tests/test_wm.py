@@ -306,3 +306,22 @@ def test_action_use_is_one_for_an_action_blind_model_and_larger_for_one_that_use
     p_seeing = run_diagnostic(seeing, val)[0]["prediction_mse"]
     assert abs(p_seeing["action_use_h_step"] - 1.0) > 1e-3
 
+
+def test_a_detached_imagined_id_term_trains_the_id_head_but_not_the_predictor(data):
+    from socialwm.wm.train import Objective
+
+    val = open_split(*data, "val")
+    batch = Windows(val, TINY.history_len + TINY.horizon_len).batch(np.arange(8))
+    grads = {}
+    for detach in (False, True):
+        torch.manual_seed(0)
+        model = WorldModel(TINY, val[0].tokens.shape[-1], val[0].tokens.shape[1], LOW, HIGH)
+        for p in model.predictor.parameters():            # a predictor whose output depends on its weights
+            p.data.normal_(0, 0.1)
+        cfg = replace(FAST, lambda_id_imagined=1.0, id_imagined_detach=detach)
+        out = Objective(model, cfg, "joint")(batch["tokens"], batch["nominal"], batch["realized"])
+        out["id_imagined"].backward()
+        grads[detach] = (sum(float(p.grad.abs().sum()) for p in model.predictor.parameters() if p.grad is not None),
+                         sum(float(p.grad.abs().sum()) for p in model.inverse_dynamics.parameters()))
+    assert grads[False][0] > 0 and grads[True][0] == 0.0
+    assert grads[False][1] > 0 and grads[True][1] > 0

@@ -60,7 +60,9 @@ class TrainWMConfig(TrainingConfig):
     (random init, lr x id_lr_mult). An epoch is `windows_per_epoch` windows drawn from the train
     split (0 = every window once). lambda_*: loss weights of eq. 6; lambda_id_imagined weighs an
     extra ID NLL on the predictor's own transitions, teacher-forced and along the open-loop chunk,
-    labelled with the realized actions: the transitions the planner scores (0 = the paper's objective).
+    labelled with the realized actions: the transitions the planner scores (0 = the paper's objective);
+    id_imagined_detach: that term's gradient stops at the imagined latents, so the ID head learns to read
+    the predictor's transitions but the predictor is not trained to write the action into them (docs/method.md).
     sigreg_projections: fresh random directions per step; sigreg_knots on [0, sigreg_t_max].
     diag_*: the residual diagnostic (diag_bootstrap: resamples over episodes of its AUROC interval,
     0 = no interval). max_train_minutes applies per phase (pretrain, each variant).
@@ -76,6 +78,7 @@ class TrainWMConfig(TrainingConfig):
     lambda_sig: float = field(default=0.1, metadata={"min": 0.0, "max": 1000.0})
     lambda_id: float = field(default=0.1, metadata={"min": 0.0, "max": 1000.0})
     lambda_id_imagined: float = field(default=0.0, metadata={"min": 0.0, "max": 1000.0})
+    id_imagined_detach: bool = False
     sigreg_projections: int = field(default=256, metadata={"min": 1, "max": 65536})
     sigreg_knots: int = field(default=17, metadata={"min": 3, "max": 257})
     sigreg_t_max: float = field(default=3.0, metadata={"min": 0.1, "max": 20.0})

@@ -86,7 +86,7 @@ class Objective(nn.Module):
                 ol_z = torch.cat(future, dim=1)                                        # (B, H, M, D)
                 src = torch.cat([z[:, :T], z[:, T - 1:T], ol_z[:, :-1]], dim=1)
                 dst = torch.cat([pred, ol_z], dim=1)
-                if self.id_mode == "probe":
+                if self.id_mode == "probe" or cfg.id_imagined_detach:
                     src, dst = src.detach(), dst.detach()
                 mean_i, log_var_i = m.inverse_normalized(src, dst)
                 target_i = torch.cat([target[:, :T], target[:, T - 1:T - 1 + H]], dim=1)
