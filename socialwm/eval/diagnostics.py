@@ -279,8 +279,8 @@ def run(setup, goals, tau: float | None, log=None) -> dict:
         source = next((d for g, d in dirs.items() if g in SUBGOAL_GOALS), next(iter(dirs.values())))
         if log:
             log.info("diagnostics: fixed chunks at %d on-route state(s)", ev.diag_route_states)
-        out["route_chunks"] = route_chunks.probe(policy, world_models(setup, policy), episode_logs(source), sim,
-                                                 ev.diag_route_states, ev.subgoal_spacing_m,
+        out["route_chunks"] = route_chunks.probe(policy, space_encoders(policy)["encoder"], world_models(setup, policy),
+                                                 episode_logs(source), sim, ev.diag_route_states, ev.subgoal_spacing_m,
                                                  n_boot=ev.diag_bootstrap, seed=ev.seed)
     if ev.diag_states:
         for goal, d in dirs.items():

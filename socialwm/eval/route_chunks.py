@@ -63,19 +63,13 @@ def route_states(route: np.ndarray, node_arcs: np.ndarray, ahead_m: float, histo
     return out
 
 
-def _encode_tokens(policy, images) -> torch.Tensor:
-    """Frozen-encoder tokens of views as the planner sees them (its JPEG round trip, the cache's fp16)."""
-    frames = np.stack([policy._jpeg(im) for im in images])
-    with torch.inference_mode():
-        return policy.encoder(policy.encoder.preprocess(frames)).to(torch.float16).float()
-
-
-def probe(policy, models: dict, logs: list[Path], sim_cfg, n_states: int, spacing_m: float, ahead_m: float = 1.0,
-          step_m: float = 0.2, n_boot: int = 1000, seed: int = 0) -> dict:
-    """Up to n_states on-route states along the routes of `logs` (in order): per world model in `models`
-    (name -> WorldModel), the top-1 agreement of its imagined ranking of the fixed chunks with the true
-    views' ranking in its latent space (95% bootstrap interval over states), and for both rankings how
-    often each chunk ranks first and each chunk's mean image cost."""
+def probe(policy, tokens, models: dict, logs: list[Path], sim_cfg, n_states: int, spacing_m: float,
+          ahead_m: float = 1.0, step_m: float = 0.2, n_boot: int = 1000, seed: int = 0) -> dict:
+    """Up to n_states on-route states along the routes of `logs` (in order), with tokens: images (B, H, W, 3)
+    uint8 -> the frozen encoder's tokens as the planner sees them (`diagnostics.space_encoders`' 'encoder'):
+    per world model in `models` (name -> WorldModel), the top-1 agreement of its imagined ranking of the
+    fixed chunks with the true views' ranking in its latent space (95% bootstrap interval over states),
+    and for both rankings how often each chunk ranks first and each chunk's mean image cost."""
     from socialwm.eval.landscape import render_views
     from socialwm.eval.topomap import TopologicalMemory, render_node_images
     from socialwm.kinematics import integrate_chunk
@@ -99,12 +93,12 @@ def probe(policy, models: dict, logs: list[Path], sim_cfg, n_states: int, spacin
         states = route_states(log["route"], memory.arc_m, ahead_m, history, step_m)[:n_states - done()]
         if not states:
             continue
-        goal_tokens = _encode_tokens(policy, render_node_images(memory, scene, sim_cfg.camera, scene.family))
+        goal_tokens = tokens(render_node_images(memory, scene, sim_cfg.camera, scene.family))
         for node, poses in states:
-            hist_tokens = _encode_tokens(policy, render_views(poses, scene, sim_cfg.camera, scene.family))
+            hist_tokens = tokens(render_views(poses, scene, sim_cfg.camera, scene.family))
             ends = integrate_chunk(c.double(), torch.as_tensor(poses[-1]))[:, 1:]            # (C, H, 3)
             views = render_views(ends.reshape(-1, 3).numpy(), scene, sim_cfg.camera, scene.family)
-            view_tokens = _encode_tokens(policy, views)
+            view_tokens = tokens(views)
             for name, wm in models.items():
                 dt = wm.predictor.head.weight.dtype
                 with torch.inference_mode():

@@ -201,20 +201,19 @@ def _imagined_summary(img: dict, n_windows: int, T: int, H: int) -> dict:
 
 
 def _prediction_mse(pred_err: np.ndarray, copy_err: np.ndarray, n_windows: int, H: int,
-                    other_err: np.ndarray | None = None) -> dict:
-    """Mean squared latent error per step of the rollouts and of copy-the-last-latent, and their ratios;
-    with other_err, the rollouts of another rollout's action chunk: `action_use_h_step` is their H-step error
-    over the rollouts' own (1.0: the imagination does not depend on the chunk the planner scores)."""
+                    other_err: np.ndarray) -> dict:
+    """Mean squared latent error per step of the rollouts, of copy-the-last-latent and of the rollouts of
+    another rollout's action chunk (other_err), and their ratios: `action_use_h_step` is the last's H-step
+    error over the rollouts' own (1.0: the imagination does not depend on the chunk the planner scores)."""
     n = max(n_windows, 1)
     p = {"one_step": float(pred_err[0] / n), "h_step": float(pred_err[-1] / n),
          "copy_last_one_step": float(copy_err[0] / n), "copy_last_h_step": float(copy_err[-1] / n),
          "per_step": (pred_err / n).tolist(), "copy_last_per_step": (copy_err / n).tolist(), "horizon": H}
     p["ratio_one_step"] = p["one_step"] / p["copy_last_one_step"] if p["copy_last_one_step"] else None
     p["ratio_h_step"] = p["h_step"] / p["copy_last_h_step"] if p["copy_last_h_step"] else None
-    if other_err is not None:
-        p["other_chunk_per_step"] = (other_err / n).tolist()
-        p["other_chunk_h_step"] = float(other_err[-1] / n)
-        p["action_use_h_step"] = p["other_chunk_h_step"] / p["h_step"] if p["h_step"] else None
+    p["other_chunk_per_step"] = (other_err / n).tolist()
+    p["other_chunk_h_step"] = float(other_err[-1] / n)
+    p["action_use_h_step"] = p["other_chunk_h_step"] / p["h_step"] if p["h_step"] else None
     return p
 
 
