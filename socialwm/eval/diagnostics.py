@@ -270,13 +270,13 @@ def run(setup, goals, tau: float | None, log=None) -> dict:
         return out
     policy = build_social_wm(sim, setup.encoder, planner_cfg=setup.planner, tau=tau, jpeg_quality=setup.jpeg_quality,
                              **checkpoints(setup.artifacts))
+    # the routes the landscape and the fixed chunks probe: the subgoal goal's logs when it ran
+    source = next((d for g, d in dirs.items() if g in SUBGOAL_GOALS), next(iter(dirs.values())))
     if ev.diag_landscape_episodes:
-        source = next((d for g, d in dirs.items() if g in SUBGOAL_GOALS), next(iter(dirs.values())))
         if log:
             log.info("diagnostics: cost landscape on %d episode(s)", ev.diag_landscape_episodes)
         out["landscape"] = landscapes(episode_logs(source), sim, space_encoders(policy), ev, ev.subgoal_spacing_m)
     if ev.diag_route_states:
-        source = next((d for g, d in dirs.items() if g in SUBGOAL_GOALS), next(iter(dirs.values())))
         if log:
             log.info("diagnostics: fixed chunks at %d on-route state(s)", ev.diag_route_states)
         out["route_chunks"] = route_chunks.probe(policy, space_encoders(policy)["encoder"], world_models(setup, policy),

@@ -3,7 +3,7 @@
 A controlled companion of the candidate ranking at logged states (`socialwm.eval.diagnostics`), for the
 image goals' cost (docs/metrics.md). The states are ideal ones: the robot stands on the reference route
 `ahead_m` of arc length before a topological-memory node, facing along the route, with a history of T
-frames `history_step_m` apart behind it on the same straight segment (moving forward, as the behaviour
+frames `step_m` apart behind it on the same straight segment (moving forward, as the behaviour
 data does); the node's image is the goal. Every state scores the same fixed chunks (`chunks`: standing,
 forward at half and full speed, backing off, side steps, turns, forward turns; each action held for the
 H steps) twice with the planner's image cost: on each world model's imagined latents, and on the views
@@ -83,17 +83,18 @@ def probe(policy, tokens, models: dict, logs: list[Path], sim_cfg, n_states: int
     c = torch.tensor(np.stack([kinds[n] for n in names]), dtype=torch.float32)            # (C, H, 3)
     a_hist = torch.tensor([[step_m, 0.0, 0.0]] * (history - 1), dtype=torch.float32)      # the history's steps
     imagined, truth = {m: [] for m in models}, {m: [] for m in models}
-    done = lambda: len(next(iter(truth.values())))                                        # noqa: E731
+    n_done = 0
     for path in logs:
-        if done() >= n_states:
+        if n_done >= n_states:
             break
         log = io.load_npz(path, "episode log", keys=("route", "scene"))
         scene = scene_from_id(str(log["scene"]))
         memory = TopologicalMemory.from_route(log["route"], spacing_m)
-        states = route_states(log["route"], memory.arc_m, ahead_m, history, step_m)[:n_states - done()]
+        states = route_states(log["route"], memory.arc_m, ahead_m, history, step_m)[:n_states - n_done]
         if not states:
             continue
         goal_tokens = tokens(render_node_images(memory, scene, sim_cfg.camera, scene.family))
+        n_done += len(states)
         for node, poses in states:
             hist_tokens = tokens(render_views(poses, scene, sim_cfg.camera, scene.family))
             ends = integrate_chunk(c.double(), torch.as_tensor(poses[-1]))[:, 1:]            # (C, H, 3)
@@ -120,11 +121,11 @@ def summarize(names: list[str], truth: dict[str, np.ndarray], imagined: dict[str
               seed: int = 0, how: str = "") -> dict:
     """Costs (S, C) of the C chunks at S states (lower = better) per model: `truth` on the rendered views,
     `imagined` on the model's rollouts; each model's imagined best chunk against its own true best."""
-    out: dict = {"chunks": names, "chance": 1.0 / max(len(names), 1), "how": how, "models": {}}
+    out: dict = {"chunks": names, "chance": 1.0 / max(len(names), 1), "how": how, "models": {},
+                 "states": int(len(next(iter(imagined.values()), [])))}
     for name, cost in imagined.items():
         true_cost = truth[name]
         agree = (cost.argmin(axis=1) == true_cost.argmin(axis=1)).astype(float).tolist() if len(cost) else []
-        out["states"] = int(len(cost))
         out["models"][name] = {"imagined": _ranked(cost, names), "true": _ranked(true_cost, names),
                                "top1_vs_true": float(np.mean(agree)) if agree else None,
                                "ci95": list(bootstrap_ci(agree, n_boot, seed)) if agree else None}

@@ -116,9 +116,9 @@ def route_chunk_lines(rc: dict) -> list[str]:
     if not rc.get("states") or not models:
         return []
     names = rc["chunks"]
-    first = next(iter(models.values()))
+    planner = models.get("social_wm") or next(iter(models.values()))       # the true column's latent space
     header = ["chunk", "best on the true views %"] + [f"best in {m}'s imagination %" for m in models]
-    rows = [[CHUNK_LABELS.get(n, n), pct(first["true"]["best_share"].get(n))]
+    rows = [[CHUNK_LABELS.get(n, n), pct(planner["true"]["best_share"].get(n))]
             + [pct(x["imagined"]["best_share"].get(n)) for x in models.values()] for n in names]
     agree = "; ".join(f"{m} {_interval(x['top1_vs_true'], x.get('ci95'), pct)} %" for m, x in models.items())
     return ["### Fixed chunks on the route (the world model alone)", "",
