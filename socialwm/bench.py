@@ -65,17 +65,18 @@ def bench_sim(sim_cfg, size: int, steps: int, repeats: int, collect_cfg=None) ->
 
 
 def _warm(cores, scenes: int) -> None:
-    """One episode start in every scene for every core, untimed, and every scene's anchor-to-anchor
-    pedestrian routes: each core's per-scene state (its robot's physics space, the pedestrians' ORCA
-    obstacle tree) and the scenes' route caches are then built, as they are after the first minute of
-    stage 05, and the timed steps measure the steady state rather than one-time set-up (16 lockstep cores
-    would pay theirs 16 times within a round of a few hundred steps each)."""
+    """One episode start in every scene for every core, untimed, the pedestrians' ORCA simulators for every
+    human count, and every scene's anchor-to-anchor pedestrian routes: each core's per-scene state (its robot's
+    physics space, one ORCA obstacle tree per human count) and the scenes' route caches are then built, as they
+    are after the first minute of stage 05, and the timed steps measure the steady state rather than one-time
+    set-up (16 lockstep cores would pay theirs 16 times within a round of a few hundred steps each)."""
     from socialwm.sim.humans import warm_anchor_routes
 
     built = {}
     for core in cores:
         for s in range(scenes):
             core.reset(np.random.default_rng(s), scene_index=s)
+            core.warm_crowds()
             built[core.scene.scene_id] = (core.scene, core.cfg.grid_res_m)
     for scene, res_m in built.values():
         warm_anchor_routes(scene, res_m)
@@ -95,7 +96,9 @@ def bench_rl_env(sim_cfg, rl_cfg, steps: int, repeats: int, size: int = 128, loc
     one env, max humans) with the point-nav reward and with Falcon's (privileged targets included), against the
     RGB env at size x size (SocialNavEnv, mode 'eval'), on the same two Discrete(4) action streams: `pursuit`
     (the route follower's commands as discrete actions: episodes as a navigating policy plays them) and
-    `random` (uniform: short episodes, resets weigh more); interleaved, median of `repeats` rounds.
+    `random` (uniform: short episodes, resets weigh more); interleaved, median of `repeats` rounds. Only the
+    envs' own calls are timed (step and episode starts; the training env's reward and privileged targets are
+    inside its step), not the route follower that picks the pursuit actions.
 
     The training env is timed twice: one env, and `lockstep` envs stepped together as stage 05 trains them
     (train_rl.envs; one ray cast serves them all), as env steps per second in total. Every env is warmed
@@ -118,14 +121,17 @@ def bench_rl_env(sim_cfg, rl_cfg, steps: int, repeats: int, size: int = 128, loc
             env = SocialNavEnv(rgb_cfg, mode="eval")
             _warm([env.core], 8)
             _, info = env.reset(seed=r, options={"scene_index": int(rng.integers(8))})
-            t0 = time.perf_counter()
+            busy = 0.0
             for k in range(steps):
                 a = _discrete_pursuit(follower, info, yaw_max) if stream == "pursuit" else rand[k]
+                t0 = time.perf_counter()
                 _, _, term, trunc, info = env.step(table[a])
                 if term or trunc:
-                    follower.reset()
                     _, info = env.reset(options={"scene_index": int(rng.integers(8))})
-            rates[(stream, "rgb")].append(steps / (time.perf_counter() - t0))
+                busy += time.perf_counter() - t0
+                if term or trunc:
+                    follower.reset()
+            rates[(stream, "rgb")].append(steps / busy)
             for row, fn in (("ppo_pointnav", habitat), ("falcon", falcon)):
                 for n in (1, lockstep):
                     key = row if n == 1 else f"{row}_lockstep"
@@ -141,23 +147,26 @@ def bench_rl_env(sim_cfg, rl_cfg, steps: int, repeats: int, size: int = 128, loc
 
 
 def _time_train_env(env, reward_fn, stream: str, steps: int, seed: int, yaw_max: float) -> float:
-    """Env steps per second (all of `env`'s envs together) over about `steps` env steps of one action stream."""
+    """Env steps per second (all of `env`'s envs together) over about `steps` env steps of one action stream,
+    timing env.step only (not the route followers that pick the pursuit actions)."""
     from socialwm.baselines.route_follower import RouteFollower
 
     n = env.n
     followers = [RouteFollower(env.sim_cfg.robot) for _ in range(n)]
     rand = np.random.default_rng(seed).integers(0, 4, size=(max(1, steps // n), n))
-    t0 = time.perf_counter()
+    busy = 0.0
     for k in range(len(rand)):
         if stream == "pursuit":
             a = np.array([_discrete_pursuit(f, {"robot_pose": c.physics.pose, "route": c.route, "goal": c.goal},
                                             yaw_max) for f, c in zip(followers, env.cores)])
         else:
             a = rand[k]
+        t0 = time.perf_counter()
         done = env.step(a, reward_fn)[2]
+        busy += time.perf_counter() - t0
         for i in np.flatnonzero(done).tolist():
             followers[i].reset()
-    return rand.size / (time.perf_counter() - t0)
+    return rand.size / busy
 
 
 def rl_env_section(r: dict) -> list[str]:
@@ -178,6 +187,7 @@ def rl_env_section(r: dict) -> list[str]:
             f"on one core against the RGB env at {r['size']}x{r['size']} (eval mode) on the same Discrete(4) action "
             "streams: route pursuit (the route follower's commands as discrete actions) and uniform random "
             f"(short episodes, resets weigh more); {r['steps']} steps, interleaved, median of {r['runs']} rounds, "
+            "timing the envs' own calls (steps and episode starts, not the route follower picking the actions), "
             "every env warmed first (one untimed episode start per scene, and the scenes' anchor-to-anchor pedestrian "
             "routes: its robot physics, pedestrian ORCA obstacles and route cache built, as in a long training run); "
             "goal: at least 3x the RGB env.", "",

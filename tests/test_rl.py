@@ -13,9 +13,21 @@ import torch
 
 from socialwm.config import load_params
 from socialwm.rl import rewards as R
-from socialwm.rl.env import ACTIONS, DepthSensor, ObsBuilder, TrainEnv, action_table, obs_dim, pointgoal
+from socialwm.rl.env import (
+    ACTIONS,
+    DepthSensor,
+    ObsBuilder,
+    TrainEnv,
+    action_table,
+    obs_dim,
+    pointgoal,
+    privileged,
+    privileged_batch,
+    training_sim_config,
+)
 from socialwm.rl.ppo import train_row
 from socialwm.sim.config import RobotConfig, SimConfig
+from socialwm.sim.env import SocialNavCore
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -263,6 +275,110 @@ def test_observation_and_privileged_targets(test_params):
             x, y, yaw = core.physics.pose
             d = np.hypot(*(core.humans - (x, y)).T)
             assert np.hypot(*p["pos"][0]) == pytest.approx(d.min(), abs=1e-4)   # nearest first, robot frame
+
+
+def _walk(start, route, step_m, n_points):
+    """Reference: n_points points step_m apart walked along [start, *route], the end point once it is reached."""
+    pts, (px, py), left, k = [], start, step_m, 0
+    while len(pts) < n_points:
+        if k >= len(route):
+            pts.append((px, py))
+            continue
+        tx, ty = route[k]
+        seg = math.hypot(tx - px, ty - py)
+        if seg >= left:
+            px, py = px + (tx - px) * left / seg, py + (ty - py) * left / seg
+            pts.append((px, py))
+            left = step_m
+        else:
+            left, (px, py), k = left - seg, (tx, ty), k + 1
+    return np.array(pts)
+
+
+def test_privileged_targets_walk_each_route_and_find_the_robot_on_a_path():
+    """Hand-made humans: one walking straight through the robot (its 4th point is on it: path_hit 3), one turning
+    a corner, one at the end of its route (all its points where it stands), one far behind; the batched targets
+    are those of a walk along each route, nearest first in the robot's frame, and one core's are the batch's row."""
+    crowd = type("Crowd", (), {})()
+    crowd.step_s = 0.25
+    crowd.routes = [np.array([[-1.0, 0.0]]), np.array([[2.0, 1.0], [2.0, 3.0]]), np.zeros((0, 2)),
+                    np.array([[9.0, 9.0], [-9.0, 9.0]])]
+    crowd.wp_index = [0, 0, 0, 1]
+    crowd._speed = [1.0, 2.0, 1.0, 1.0]                                  # m/s: 0.25 / 0.5 / 0.25 / 0.25 m a step
+    humans = np.array([[1.0, 0.0], [1.5, 1.0], [0.0, 2.0], [-5.0, 9.0]])
+    pose = [0.0, 0.0, math.pi / 2]                                       # facing +y: robot frame (y, -x)
+    empty = type("Crowd", (), {"step_s": 0.25, "routes": [], "wp_index": [], "_speed": []})()
+    p = privileged_batch([(pose, humans, crowd), (pose, np.zeros((0, 2)), empty)], 3, 4)
+    assert p[0]["path_hit"].tolist() == [3, -1, -1, -1]
+    np.testing.assert_allclose(p[0]["dists"], np.hypot(*humans.T))
+    assert p[0]["count"] == 3 and p[0]["mask"].tolist() == [1, 1, 1]
+    order = np.argsort(np.hypot(*humans.T), kind="stable")[:3]         # 0 (1 m), 1 (1.8 m), 2 (2 m)
+    for slot, h in enumerate(order):
+        walk = _walk(humans[h], crowd.routes[h][crowd.wp_index[h]:], crowd._speed[h] * 0.25, 4)
+        np.testing.assert_allclose(p[0]["future"][slot], np.stack([walk[:, 1], -walk[:, 0]], 1), atol=1e-6)
+        np.testing.assert_allclose(p[0]["pos"][slot], [humans[h, 1], -humans[h, 0]], atol=1e-6)
+    np.testing.assert_allclose(p[0]["future"][1][:, 0], [1.0, 1.5, 2.0, 2.5], atol=1e-6)   # round the corner
+    np.testing.assert_allclose(p[0]["future"][2], [[2.0, 0.0]] * 4, atol=1e-6)             # route ended
+    assert p[1]["count"] == 0 and not p[1]["mask"].any() and len(p[1]["dists"]) == 0
+
+
+def test_lockstep_envs_equal_each_env_stepped_alone(test_params):
+    """TrainEnv (every env steps, then one privileged pass and one ray cast; ended episodes' rewards and final
+    observations from their last state, kept through the next episode's start) equals each env stepped on its
+    own, bit for bit: observations, rewards, ends, final observations, episode stats, privileged targets."""
+    cfg = test_params["rl"]
+    sim = test_params["sim"]
+    sim = dataclasses.replace(sim, episode=dataclasses.replace(sim.episode, max_steps=6))   # truncations too
+    env = TrainEnv(sim, cfg, 3, 2, seed=4, need_privileged=True)
+    ref_sim = training_sim_config(sim, 2)
+    cores = [SocialNavCore(ref_sim, mode="eval") for _ in range(3)]
+    rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(4).spawn(3)]
+    builders = [ObsBuilder(cfg) for _ in range(3)]
+    table, sensor = action_table(ref_sim.robot), env.sensor
+    ret, length = np.zeros(3), np.zeros(3, int)
+
+    def start(i):
+        cores[i].reset(rngs[i], scene_index=int(rngs[i].integers(2)))
+        builders[i].reset(sensor.scan(cores[i].scene.walls, cores[i].physics.pose, cores[i].humans))
+        ret[i], length[i] = 0.0, 0
+        return builders[i].vector(cores[i].physics.pose, cores[i].goal), privileged(cores[i], cfg.aux_humans,
+                                                                                   cfg.aux_future_points)
+
+    first = [start(i) for i in range(3)]
+    assert np.array_equal(env.obs, np.stack([o for o, _ in first]))
+    rng, ended = np.random.default_rng(0), 0
+    for _ in range(30):
+        actions = rng.integers(0, 4, 3)
+        obs, rew, done, trunc, final, stats = env.step(actions, R.falcon)
+        want_final, want_stats = {}, []
+        for i, a in enumerate(actions.tolist()):
+            core = cores[i]
+            geo0 = core.geodesic
+            info, _, term, tr = core.step(table[a])
+            pv = privileged(core, cfg.aux_humans, cfg.aux_future_points)
+            r = R.falcon(R.StepEvent(geo0, core.geodesic, bool(info["success"]), bool(info["collision"]),
+                                     bool(info["wall_contact"]), math.hypot(*(info["robot_pose"][:2] - core.goal)),
+                                     pv["dists"], pv["path_hit"]))
+            assert rew[i] == np.float32(r)
+            ret[i] += r
+            length[i] += 1
+            builders[i].push(sensor.scan(core.scene.walls, core.physics.pose, core.humans), a)
+            o = builders[i].vector(core.physics.pose, core.goal)
+            assert done[i] == (term or tr) and trunc[i] == (tr and not term)
+            if term or tr:
+                if tr and not term:
+                    want_final[i] = o
+                want_stats.append({"return": float(ret[i]), "length": int(length[i]),
+                                   "success": bool(info["success"]), "collision": bool(info["collision"]) and term,
+                                   "timeout": bool(tr and not term)})
+                o, pv = start(i)
+                ended += 1
+            assert np.array_equal(obs[i], o)
+            for key, value in pv.items():
+                assert np.array_equal(env.priv[i][key], value), key
+        assert final.keys() == want_final.keys() and all(np.array_equal(final[i], want_final[i]) for i in final)
+        assert stats == want_stats
+    assert ended >= 6
 
 
 def test_paired_difference_of_collisions(tmp_path):

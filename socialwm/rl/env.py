@@ -98,59 +98,91 @@ def privileged(core: SocialNavCore, n_max: int, n_future: int) -> dict:
     """The humans' state in the robot frame (training targets only): count (min(N, n_max)), pos (n_max, 2) of
     the nearest n_max, mask (n_max,), future (n_max, n_future, 2) their next path points, and for the reward
     dists (N,) all centre distances and path_hit (N,) the index of the first of each human's next
-    FUTURE_PENALTY_POINTS path points within 0.05 m of the robot (-1: none)."""
-    x, y, yaw = core.physics.pose.tolist()
-    c, s = math.cos(yaw), math.sin(yaw)
-    crowd, hum = core.crowd, core.humans
-    n = len(hum)
-    dists = np.hypot(hum[:, 0] - x, hum[:, 1] - y) if n else np.zeros(0)
-    pos = np.zeros((n_max, 2), np.float32)
-    fut = np.zeros((n_max, n_future, 2), np.float32)
-    mask = np.zeros(n_max, np.float32)
-    path_hit = np.full(n, -1, np.int64)
-    if n == 0:
-        return {"count": 0, "pos": pos, "mask": mask, "future": fut, "dists": dists, "path_hit": path_hit}
-    hypot = math.hypot
-    step_s, routes, wp_index, speed = crowd.step_s, crowd._routes, crowd.wp_index, crowd._speed
-    flat = []
-    for i, (hx, hy) in enumerate(hum.tolist()):
-        # the human's next path points, step_m apart along its route (its path over its next steps); the
-        # path penalty's FUTURE_PENALTY_POINTS only for a human near enough for one to come within 0.05 m
-        route, k, step_m = routes[i], wp_index[i], speed[i] * step_s
-        near = dists[i] <= FUTURE_PENALTY_POINTS * step_m + 0.05 + 1e-6
-        want = max(n_future, FUTURE_PENALTY_POINTS) if near else n_future
-        pts, px, py, left, last = [], hx, hy, step_m, len(route)
-        while len(pts) < want:
-            if k >= last:
-                pts.append((px, py))
-                continue
-            tx, ty = route[k]
-            seg = hypot(tx - px, ty - py)
-            if seg >= left:
-                px, py = px + (tx - px) * left / seg, py + (ty - py) * left / seg
-                pts.append((px, py))
-                left = step_m
-            else:
-                left -= seg
-                px, py = tx, ty
-                k += 1
-        if near:
-            for t in range(FUTURE_PENALTY_POINTS):
-                if hypot(pts[t][0] - x, pts[t][1] - y) <= 0.05:
-                    path_hit[i] = t
-                    break
-        for px, py in pts[:n_future]:
-            flat += (px, py)
-    order = np.argsort(dists, kind="stable")[:n_max]
-    m = len(order)
-    rel = np.array(flat, np.float64).reshape(n, n_future, 2)[order] - (x, y)   # (m, n_future, 2)
-    fut[:m, :, 0] = rel[..., 0] * c + rel[..., 1] * s
-    fut[:m, :, 1] = -rel[..., 0] * s + rel[..., 1] * c
-    rh = hum[order] - (x, y)
-    pos[:m, 0] = rh[:, 0] * c + rh[:, 1] * s
-    pos[:m, 1] = -rh[:, 0] * s + rh[:, 1] * c
-    mask[:m] = 1.0
-    return {"count": min(n, n_max), "pos": pos, "mask": mask, "future": fut, "dists": dists, "path_hit": path_hit}
+    FUTURE_PENALTY_POINTS path points within 0.05 m of the robot (-1: none). `privileged_batch` for one core."""
+    return privileged_batch([sim_state(core)], n_max, n_future)[0]
+
+
+def sim_state(core: SocialNavCore) -> tuple:
+    """What `privileged_batch` reads of a core: (robot pose [x, y, yaw], humans (N, 2), crowd). It stays valid
+    after the core's next reset (which builds a new crowd and humans array and moves the pose: the pose is
+    copied), so an ended episode's last state can be scored beside the next episode's first."""
+    return core.physics.pose.tolist(), core.humans, core.crowd
+
+
+def _path_points(starts: np.ndarray, routes: list, steps_m: np.ndarray, n_points: int) -> np.ndarray:
+    """(N, n_points, 2): the points 1..n_points x steps_m[i] of arc along polyline [starts[i], *routes[i]]
+    (each human's path over its next steps; routes[i] (K_i, 2)), its end point where the polyline is shorter.
+    The polylines are padded to one length with their end point (zero-length segments), so all N are one set
+    of numpy calls."""
+    n = len(starts)
+    pieces, lens = [], []
+    for i, r in enumerate(routes):
+        pieces += (starts[i:i + 1], r)
+        lens.append(len(r) + 1)
+    flat = np.concatenate(pieces)
+    lens = np.array(lens)
+    width = max(2, int(lens.max()))
+    poly = flat[(np.cumsum(lens) - lens)[:, None] + np.minimum(np.arange(width), lens[:, None] - 1)]
+    seg = poly[:, 1:] - poly[:, :-1]                          # (N, S, 2)
+    length = np.hypot(seg[..., 0], seg[..., 1])               # (N, S)
+    end_arc = np.cumsum(length, axis=1)
+    arc = steps_m[:, None] * np.arange(1, n_points + 1)       # (N, P)
+    k = (end_arc[:, None, :] < arc[:, :, None]).sum(axis=2)   # the segment each point is on (S: beyond the end)
+    on = np.minimum(k, width - 2)
+    rows = np.arange(n)[:, None]
+    seg_len = length[rows, on]
+    frac = np.divide(arc - (end_arc[rows, on] - seg_len), seg_len, out=np.zeros_like(arc), where=seg_len > 0)
+    pts = poly[rows, on] + seg[rows, on] * frac[..., None]
+    beyond = k >= width - 1
+    pts[beyond] = np.broadcast_to(poly[:, -1:], pts.shape)[beyond]
+    return pts
+
+
+def privileged_batch(states: list, n_max: int, n_future: int) -> list[dict]:
+    """`privileged` of every state (`sim_state` of the lockstep training envs), in one set of numpy calls over
+    all their humans. A human's next path points are FUTURE_PENALTY_POINTS (or n_future, if more) points its per-step
+    distance apart along its remaining route; path_hit tests the first FUTURE_PENALTY_POINTS of them."""
+    n_env = len(states)
+    poses = [st[0] for st in states]
+    xy = np.array([p[:2] for p in poses], np.float64).reshape(n_env, 2)
+    cs = np.array([(math.cos(p[2]), math.sin(p[2])) for p in poses], np.float64).reshape(n_env, 2)
+    counts = [len(st[1]) for st in states]
+    pos = np.zeros((n_env, n_max, 2), np.float32)
+    fut = np.zeros((n_env, n_max, n_future, 2), np.float32)
+    mask = np.zeros((n_env, n_max), np.float32)
+    owner = np.repeat(np.arange(n_env), counts)
+    total = len(owner)
+    dists = np.zeros(0)
+    path_hit = np.full(0, -1, np.int64)
+    if total:
+        hum = np.concatenate([np.asarray(st[1], np.float64).reshape(-1, 2) for st in states])
+        rel = hum - xy[owner]
+        dists = np.hypot(rel[:, 0], rel[:, 1])
+        routes, steps_m = [], []
+        for _, _, crowd in states:
+            routes += [r[k:] for r, k in zip(crowd.routes, crowd.wp_index)]
+            steps_m += [sp * crowd.step_s for sp in crowd._speed]
+        pts = _path_points(hum, routes, np.array(steps_m, np.float64), max(n_future, FUTURE_PENALTY_POINTS))
+        near = pts[:, :FUTURE_PENALTY_POINTS] - xy[owner][:, None]
+        on_path = np.hypot(near[..., 0], near[..., 1]) <= 0.05
+        path_hit = np.where(on_path.any(axis=1), on_path.argmax(axis=1), -1).astype(np.int64)
+        # the nearest n_max of each core's humans (stable order among equal distances), in its robot's frame
+        order = np.lexsort((dists, owner))
+        rank = np.arange(total) - (np.cumsum(counts) - counts)[owner[order]]
+        keep = rank < n_max
+        h, e, slot = order[keep], owner[order[keep]], rank[keep]
+        c, s = cs[e, :1], cs[e, 1:]
+        r = pts[h, :n_future] - xy[e][:, None]
+        fut[e, slot, :, 0] = r[..., 0] * c + r[..., 1] * s
+        fut[e, slot, :, 1] = -r[..., 0] * s + r[..., 1] * c
+        rh = rel[h]
+        pos[e, slot, 0] = rh[:, 0] * c[:, 0] + rh[:, 1] * s[:, 0]
+        pos[e, slot, 1] = -rh[:, 0] * s[:, 0] + rh[:, 1] * c[:, 0]
+        mask[e, slot] = 1.0
+    first = np.cumsum(counts) - counts
+    return [{"count": min(m, n_max), "pos": pos[i], "mask": mask[i], "future": fut[i],
+             "dists": dists[first[i]:first[i] + m], "path_hit": path_hit[first[i]:first[i] + m]}
+            for i, m in enumerate(counts)]
 
 
 def training_sim_config(sim_cfg: SimConfig, scenes: int) -> SimConfig:
@@ -159,11 +191,12 @@ def training_sim_config(sim_cfg: SimConfig, scenes: int) -> SimConfig:
 
 
 class TrainEnv:
-    """n in-process envs stepped in lockstep, auto-reset, with the rows' step events.
+    """n in-process envs stepped in lockstep, auto-reset.
 
-    step(actions) -> (obs (n, D), events, done (n,) bool, final_obs {env: obs of the last frame, truncated
-    episodes only}, finished [episode stats]); each event holds what a reward function and the auxiliary
-    targets need (socialwm.rl.rewards.StepEvent fields plus `priv` when `need_privileged`)."""
+    step(actions, reward_fn) -> (obs (n, D), rewards (n,), done (n,) bool, truncated (n,) bool, final_obs {env:
+    obs of the last frame, truncated episodes only}, finished [episode stats]); reward_fn gets each env's
+    socialwm.rl.rewards.StepEvent, and `priv` holds each env's privileged targets (`privileged`) at its
+    current observation when `need_privileged`. Bit for bit the same as stepping each env on its own."""
 
     def __init__(self, sim_cfg: SimConfig, cfg: RLConfig, n: int, scenes: int, seed: int,
                  need_privileged: bool = False):
@@ -183,71 +216,92 @@ class TrainEnv:
 
     def reset_all(self) -> np.ndarray:
         """A fresh episode in every env (each from its own stream); the new observations (n, D)."""
-        self.obs = np.stack([self._reset(i) for i in range(self.n)])
+        envs = list(range(self.n))
+        self._start(envs)
+        cores = self.cores
+        scans = self.sensor.scan_batch([c.scene.walls for c in cores], [c.physics.pose for c in cores],
+                                       [c.humans for c in cores])
+        self.priv = self._privileged([sim_state(c) for c in cores])
+        self.obs = np.stack([self._first_obs(i, scans[i]) for i in envs])
         return self.obs
 
-    def _scan(self, i: int) -> np.ndarray:
-        core = self.cores[i]
-        s = self.sensor.scan(core.scene.walls, core.physics.pose, core.humans)
-        self.last_scan[i] = s
-        return s
+    def _start(self, envs) -> None:
+        for i in envs:
+            rng = self.rngs[i]
+            self.cores[i].reset(rng, scene_index=int(rng.integers(self.scenes)))
 
-    def _reset(self, i: int) -> np.ndarray:
-        core, rng = self.cores[i], self.rngs[i]
-        core.reset(rng, scene_index=int(rng.integers(self.scenes)))
-        self.builders[i].reset(self._scan(i))
+    def _first_obs(self, i: int, scan: np.ndarray) -> np.ndarray:
+        core = self.cores[i]
+        self.last_scan[i] = scan
+        self.builders[i].reset(scan)
         self.ep_return[i], self.ep_len[i] = 0.0, 0
-        self.priv[i] = self._privileged(i)
         return self.builders[i].vector(core.physics.pose, core.goal)
 
-    def _privileged(self, i: int):
+    def _privileged(self, states) -> list:
         if not self.need_privileged:
-            return None
-        return privileged(self.cores[i], self.cfg.aux_humans, self.cfg.aux_future_points)
+            return [None] * len(states)
+        return privileged_batch(states, self.cfg.aux_humans, self.cfg.aux_future_points)
 
     def step(self, actions, reward_fn):
-        """Advance every env by its action index; reward_fn(StepEvent) -> float."""
+        """Advance every env by its action index; reward_fn(StepEvent) -> float. Every env steps and the envs
+        whose episode ended start the next; then one privileged-target pass (each env's current state, and the
+        ended episodes' last states for their rewards) and one ray cast (each env's current view, and the
+        truncated episodes' last views for their final observations) see them all."""
         from socialwm.rl.rewards import StepEvent
 
-        obs = np.empty_like(self.obs)
-        rewards = np.zeros(self.n, np.float32)
-        done = np.zeros(self.n, bool)
-        truncated = np.zeros(self.n, bool)
+        n, cores = self.n, self.cores
+        rewards = np.zeros(n, np.float32)
+        done = np.zeros(n, bool)
+        truncated = np.zeros(n, bool)
         final_obs, finished = {}, []
         actions = np.asarray(actions).tolist()
-        ends = []
-        for i, a in enumerate(actions):              # every env steps, then one ray cast sees them all
-            core = self.cores[i]
+        events, ended, last = [], [], {}
+        for i, a in enumerate(actions):
+            core = cores[i]
             geo0 = core.geodesic
             info, _, term, trunc = core.step(self.table[a])
-            priv = self._privileged(i)
-            self.priv[i] = priv
-            goal_m = math.hypot(info["robot_pose"][0] - core.goal[0], info["robot_pose"][1] - core.goal[1])
-            ev = StepEvent(geo_prev=geo0, geo_new=core.geodesic, success=bool(info["success"]),
-                           collision=bool(info["collision"]), wall_contact=bool(info["wall_contact"]),
-                           goal_dist=goal_m, human_dists=None if priv is None else priv["dists"],
-                           path_hit=None if priv is None else priv["path_hit"])
-            r = float(reward_fn(ev))
+            pose = info["robot_pose"]
+            events.append(dict(geo_prev=geo0, geo_new=core.geodesic, success=bool(info["success"]),
+                               collision=bool(info["collision"]), wall_contact=bool(info["wall_contact"]),
+                               goal_dist=math.hypot(pose[0] - core.goal[0], pose[1] - core.goal[1])))
+            if term or trunc:
+                done[i], truncated[i] = True, bool(trunc and not term)
+                ended.append(i)
+                # the episode's last state, kept through the reset: its reward's humans, its final view
+                last[i] = (sim_state(core), core.scene.walls, core.goal)
+        self._start(ended)
+        states = [sim_state(c) for c in cores]
+        privs = self._privileged(states + [last[i][0] for i in ended])
+        self.priv = privs[:n]
+        step_priv = privs[:n]
+        for j, i in enumerate(ended):
+            step_priv[i] = privs[n + j]
+        cut = [i for i in ended if truncated[i]]
+        scans = self.sensor.scan_batch([c.scene.walls for c in cores] + [last[i][1] for i in cut],
+                                       [st[0] for st in states] + [last[i][0][0] for i in cut],
+                                       [c.humans for c in cores] + [last[i][0][1] for i in cut])
+        for i, ev in enumerate(events):
+            priv = step_priv[i]
+            r = float(reward_fn(StepEvent(**ev, human_dists=None if priv is None else priv["dists"],
+                                          path_hit=None if priv is None else priv["path_hit"])))
             rewards[i] = r
             self.ep_return[i] += r
             self.ep_len[i] += 1
-            ends.append((term, trunc, info))
-        cores = self.cores
-        self.last_scan[:] = self.sensor.scan_batch([c.scene.walls for c in cores], [c.physics.pose for c in cores],
-                                                   [c.humans for c in cores])
-        for i, (a, (term, trunc, info)) in enumerate(zip(actions, ends)):
-            core = cores[i]
-            self.builders[i].push(self.last_scan[i], a)
-            o = self.builders[i].vector(core.physics.pose, core.goal)
-            if term or trunc:
-                done[i], truncated[i] = True, bool(trunc and not term)
+        obs = np.empty_like(self.obs)
+        for j, i in enumerate(cut):
+            b = self.builders[i]
+            b.push(scans[n + j], actions[i])
+            final_obs[i] = b.vector(last[i][0][0], last[i][2])
+        for i in range(n):
+            if done[i]:
                 finished.append({"return": float(self.ep_return[i]), "length": int(self.ep_len[i]),
-                                 "success": bool(info["success"]),
-                                 "collision": bool(info["collision"]) and bool(term),
-                                 "timeout": bool(trunc and not term)})
-                if truncated[i]:
-                    final_obs[i] = o
-                o = self._reset(i)
-            obs[i] = o
+                                 "success": events[i]["success"],
+                                 "collision": events[i]["collision"] and not truncated[i],
+                                 "timeout": bool(truncated[i])})
+                obs[i] = self._first_obs(i, scans[i])
+            else:
+                self.last_scan[i] = scans[i]
+                self.builders[i].push(scans[i], actions[i])
+                obs[i] = self.builders[i].vector(cores[i].physics.pose, cores[i].goal)
         self.obs = obs
         return obs, rewards, done, truncated, final_obs, finished

@@ -18,7 +18,7 @@ from gymnasium import spaces
 
 from socialwm.sim import geodesic as G
 from socialwm.sim.config import SimConfig, max_humans
-from socialwm.sim.humans import Crowd, spawn_humans
+from socialwm.sim.humans import Crowd, orca_simulator, spawn_humans
 from socialwm.sim.robot import RobotPhysics, body_frame_f
 from socialwm.sim.scene import make_scene, scene_appearance
 
@@ -226,6 +226,12 @@ class SocialNavCore:
 
     def episode_spec(self) -> dict:
         return self._spec
+
+    def warm_crowds(self) -> None:
+        """Build the current scene's pedestrian ORCA simulators for every human count an episode can have
+        (each is otherwise built by this core's first episode with that count in the scene)."""
+        for n in range(max_humans(self.cfg) + 1):
+            orca_simulator(self.scene, self.cfg.humans, self.cfg.robot.step_s, n, self._rvo)
 
     # ------------------------------------------------------------------ step
     def _min_human_dist(self, x: float, y: float) -> float:

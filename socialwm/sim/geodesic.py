@@ -96,7 +96,7 @@ class NavGrid:
     node_xy: np.ndarray         # (n, 2) cell centres
     nearest_node: np.ndarray    # (H*W,) nearest navigable node of every cell
     graph: sp.csr_matrix        # (n, n) symmetric edge lengths in metres
-    _py: dict = _dc_field(default_factory=dict, repr=False, compare=False)  # lazy list caches
+    _py: dict = _dc_field(default_factory=dict, repr=False, compare=False)  # lazy caches (list views, masks)
 
     def cell(self, xy) -> int:
         H, W = self.shape
@@ -425,13 +425,25 @@ def path_length(pts: np.ndarray) -> float:
     return float(np.hypot(*np.diff(pts, axis=0).T).sum()) if len(pts) > 1 else 0.0
 
 
+def _clear_nodes(grid: NavGrid, min_clearance_m: float) -> np.ndarray:
+    """(n,) bool: the nodes whose cell's clearance is >= min_clearance_m (cached on the grid)."""
+    key = ("clear_nodes", float(min_clearance_m))
+    ok = grid._py.get(key)
+    if ok is None:
+        ok = grid._py[key] = grid.clearance.ravel()[grid.cell_of_node] >= min_clearance_m
+    return ok
+
+
 def sample_point(grid: NavGrid, rng: np.random.Generator, min_clearance_m: float = 0.0):
     """Uniform navigable point (cell centre + jitter) with clearance >= min_clearance_m."""
     cand = grid.cell_of_node
     if min_clearance_m > grid.radius_m:
-        ok = grid.clearance.ravel()[cand] >= min_clearance_m
-        if ok.any():
-            cand = cand[ok]
+        key = ("clear_cells", float(min_clearance_m))
+        clear = grid._py.get(key)
+        if clear is None:
+            ok = _clear_nodes(grid, min_clearance_m)
+            clear = grid._py[key] = cand[ok] if ok.any() else cand
+        cand = clear
     n = int(grid.node_of_cell[cand[rng.integers(len(cand))]])
     return grid.node_xy[n].copy()
 
@@ -442,10 +454,10 @@ def sample_start_goal(grid: NavGrid, rng: np.random.Generator, min_m: float, max
     for _ in range(tries):
         goal = sample_point(grid, rng, min_clearance_m)
         f = distance_field(grid, goal)
-        d = f.dist[grid.node_of_cell[grid.cell_of_node]]
+        d = f.dist                                 # node_of_cell[cell_of_node] is every node in order
         ok = (d >= min_m) & (d <= max_m) & np.isfinite(d)
         if min_clearance_m > grid.radius_m:
-            ok &= grid.clearance.ravel()[grid.cell_of_node] >= min_clearance_m
+            ok &= _clear_nodes(grid, min_clearance_m)
         if ok.any():
             n = rng.choice(np.flatnonzero(ok))
             start = grid.node_xy[n].copy()

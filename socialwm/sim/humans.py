@@ -182,6 +182,30 @@ def spawn_humans(scene, hcfg, res_m: float, rng: np.random.Generator, n: int,
     return humans
 
 
+def orca_simulator(scene, hcfg, step_s: float, n: int, sims: dict | None = None):
+    """A pyrvo simulator of the scene's walls with n humans and the robot as agents (agents' state is set by
+    Crowd). Given `sims`, one of the same scene, agent count and ORCA settings is reused (its obstacle tree
+    is the costly part), else built and kept there."""
+    key = (scene.scene_id, int(n), float(step_s), float(hcfg.orca_neighbor_dist_m),
+           float(hcfg.orca_time_horizon_s), float(hcfg.radius_m))
+    sim = sims.get(key) if sims is not None else None
+    if sim is None:
+        sim = pyrvo.RVOSimulator()
+        sim.set_time_step(step_s)
+        sim.set_agent_defaults(hcfg.orca_neighbor_dist_m, 10, hcfg.orca_time_horizon_s, 1.0,
+                               hcfg.radius_m, 2.0)
+        for poly in scene.polygons:
+            sim.add_obstacle([tuple(v) for v in poly])
+        sim.process_obstacles()
+        for _ in range(int(n) + 1):
+            sim.add_agent(ROBOT_FAR)
+        if sims is not None:
+            if len(sims) > 64:
+                sims.clear()
+            sims[key] = sim
+    return sim
+
+
 class Crowd:
     """Humans of one episode. step(robot_xy, robot_vel) -> positions (N,2).
 
@@ -216,23 +240,7 @@ class Crowd:
         self._anchor = [list(p) for p in self._xy]
         self._speed = self.speed.tolist()
         self._routes = [r.tolist() for r in self.routes]
-        key = (scene.scene_id, self.n, float(step_s), float(hcfg.orca_neighbor_dist_m),
-               float(hcfg.orca_time_horizon_s), float(self.radius_m))
-        sim = sims.get(key) if sims is not None else None
-        if sim is None:
-            sim = pyrvo.RVOSimulator()
-            sim.set_time_step(step_s)
-            sim.set_agent_defaults(hcfg.orca_neighbor_dist_m, 10, hcfg.orca_time_horizon_s, 1.0,
-                                   self.radius_m, 2.0)
-            for poly in scene.polygons:
-                sim.add_obstacle([tuple(v) for v in poly])
-            sim.process_obstacles()
-            for _ in range(self.n + 1):
-                sim.add_agent(ROBOT_FAR)
-            if sims is not None:
-                if len(sims) > 64:
-                    sims.clear()
-                sims[key] = sim
+        sim = orca_simulator(scene, hcfg, step_s, self.n, sims)
         for i in range(self.n):
             sim.set_agent_position(i, tuple(self._xy[i]))
             sim.set_agent_velocity(i, (0.0, 0.0))

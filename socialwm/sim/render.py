@@ -629,21 +629,23 @@ def depth_scan_batch(walls_list, poses, humans_list, xc: np.ndarray, max_depth_m
         fwd = rel[..., 0] * co + rel[..., 1] * so
         left = rel[..., 1] * co - rel[..., 0] * so
         ahead = fwd > 0
-        front = ahead[:, 0] & ahead[:, 1]
+        seen = np.flatnonzero(ahead[:, 0] | ahead[:, 1])      # walls wholly behind the camera meet no ray
+        rel, owner, fwd, left, ahead = rel[seen], owner[seen], fwd[seen], left[seen], ahead[seen]
+        a0 = ahead[:, 0]                                      # end point 0 is the (or a) front one
+        front = a0 & ahead[:, 1]
         with np.errstate(divide="ignore", invalid="ignore"):
             q = left / fwd                                    # -xc of the ray through each end point
             # a wall reaching behind the camera: the part in front runs from its front end point's ray to
             # the side where it crosses the camera's lateral axis (left_x there)
-            f = np.where(ahead[:, :1], 0, 1)                  # index of the front end point
-            ff, fb = np.take_along_axis(fwd, f, 1)[:, 0], np.take_along_axis(fwd, 1 - f, 1)[:, 0]
-            lf, lb = np.take_along_axis(left, f, 1)[:, 0], np.take_along_axis(left, 1 - f, 1)[:, 0]
+            ff, fb = np.where(a0, fwd[:, 0], fwd[:, 1]), np.where(a0, fwd[:, 1], fwd[:, 0])
+            lf, lb = np.where(a0, left[:, 0], left[:, 1]), np.where(a0, left[:, 1], left[:, 0])
             left_x = lf + ff / (ff - fb) * (lb - lf)
-        qf = np.take_along_axis(q, f, 1)[:, 0]
+        qf = np.where(a0, q[:, 0], q[:, 1])
         q_hi = np.where(front, np.maximum(q[:, 0], q[:, 1]), np.where(left_x < -1e-9, qf, np.inf))
         q_lo = np.where(front, np.minimum(q[:, 0], q[:, 1]), np.where(left_x > 1e-9, qf, -np.inf))
         lo = np.maximum(np.searchsorted(xc, -q_hi) - 1, 0)
         hi = np.minimum(np.searchsorted(xc, -q_lo, side="right") + 1, r_n)
-        span = np.where(ahead[:, 0] | ahead[:, 1], hi - lo, 0).clip(0)
+        span = (hi - lo).clip(0)
         wall = np.repeat(np.arange(len(owner)), span)         # one entry per (wall, ray) pair
         if len(wall):
             first = np.cumsum(span) - span - lo
@@ -663,6 +665,10 @@ def depth_scan_batch(walls_list, poses, humans_list, xc: np.ndarray, max_depth_m
     owner = np.repeat(np.arange(n), [len(h) for h in hums])
     if len(owner):
         rel = np.concatenate(hums) - org[owner]
+        # a pedestrian wholly behind the camera (centre more than a radius behind its lateral axis) meets no ray
+        seen = np.flatnonzero(rel[:, 0] * c[owner, 0] + rel[:, 1] * s[owner, 0] > -human_radius_m - 1e-3)
+        rel, owner = rel[seen], owner[seen]
+    if len(owner):
         rx, ry = rel[:, 0:1], rel[:, 1:2]                     # (N, 1)
         n2 = 1.0 + xc * xc                                    # (R,)
         rows = owner[:, None] * r_n + np.arange(r_n)          # (N, R) (robot, ray) of each pair
