@@ -188,8 +188,9 @@ def rl_env_section(r: dict) -> list[str]:
             "streams: route pursuit (the route follower's commands as discrete actions) and uniform random "
             f"(short episodes, resets weigh more); {r['steps']} steps, interleaved, median of {r['runs']} rounds, "
             "timing the envs' own calls (steps and episode starts, not the route follower picking the actions), "
-            "every env warmed first (one untimed episode start per scene, and the scenes' anchor-to-anchor pedestrian "
-            "routes: its robot physics, pedestrian ORCA obstacles and route cache built, as in a long training run); "
+            "every env warmed first (one untimed episode start per scene, the pedestrians' ORCA simulators for every "
+            "pedestrian count, and the scenes' anchor-to-anchor pedestrian routes: its robot physics, ORCA obstacle "
+            "trees and route cache built, as in a long training run); "
             "goal: at least 3x the RGB env.", "",
             md_table(["actions", "env", "steps/s (one core)", "ratio to RGB"], rows), ""]
 
