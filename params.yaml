@@ -214,6 +214,7 @@ planner:                   # propose-imagine-evaluate-select (paper section 3.6)
   image_cost: cosine_max   # image goals' cost: cosine_max (paper eq. 10) | cosine_last | cosine_token_max | mse_last
   num_threads: 1           # torch threads per evaluation worker
   device: cpu
+  rollout_runtime: torch   # the candidates' world-model rollout on the CPU: torch (eager) | openvino (compiled, fp32, ~2.2x at batch 1)
 
 eval:                      # stages 06 / 07: closed loop, no keep-out gate (docs/metrics.md)
   episodes: 100            # fixed home test episodes (the stage-01 calibration's episodes)

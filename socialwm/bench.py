@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import importlib.util
 import os
 import statistics
 import time
@@ -250,9 +251,14 @@ def encoder_runtimes_section(rows: list[dict]) -> list[str]:
 
 
 def planner_variants(params, artifacts_root: Path) -> dict[str, dict]:
-    """The proposers to time, as the paper's planners table names them: CVAE always; MPC (CEM with
-    the `ablations.cem` settings); Diffusion Policy once stage 08 has trained it."""
-    variants = {"CVAE": {}, "MPC": dict(proposer="cem", cem_cfg=params["ablations"].cem)}
+    """The proposers to time, as the paper's planners table names them: CVAE always (and, when the params'
+    planner runs its rollout on torch, the CVAE with the rollout on OpenVINO: `planner.rollout_runtime`);
+    MPC (CEM with the `ablations.cem` settings); Diffusion Policy once stage 08 has trained it. A variant's
+    `planner` entry changes the params' planner section."""
+    variants = {"CVAE": {}}
+    if params["planner"].rollout_runtime == "torch" and importlib.util.find_spec("openvino") is not None:
+        variants["CVAE, rollout on OpenVINO"] = dict(planner=dict(rollout_runtime="openvino"))
+    variants["MPC"] = dict(proposer="cem", cem_cfg=params["ablations"].cem)
     diffusion = artifacts_root / "ablations" / "diffusion" / "model.pt"
     if diffusion.is_file():
         variants["Diffusion Policy"] = dict(proposer="diffusion", diffusion_path=str(diffusion))
@@ -283,7 +289,9 @@ def bench_planner(params, artifacts_root: Path, steps: int, repeats: int) -> dic
     spacing = params["eval"].subgoal_spacing_m
     rows = []
     for name, variant in planner_variants(params, artifacts_root).items():
-        policy = build_social_wm(sim, params["encoder"], str(wm_path), str(cvae_path), params["planner"], tau,
+        variant = dict(variant)
+        planner_cfg = dataclasses.replace(params["planner"], **variant.pop("planner", {}))
+        policy = build_social_wm(sim, params["encoder"], str(wm_path), str(cvae_path), planner_cfg, tau,
                                  params["collect"].jpeg_quality, **variant)
         for threads in sorted({1, os.cpu_count() or 1}):
             torch.set_num_threads(threads)

@@ -263,3 +263,47 @@ def test_the_shared_history_rollout_equals_the_batched_one(conditioning, n_ctx):
     assert got.shape == ref.shape == (k, 5, 4, 16)
     assert torch.allclose(got, ref, atol=1e-5, rtol=1e-5)
     assert not torch.allclose(got[0], got[1])            # the candidates do differ
+
+
+def test_the_openvino_rollout_equals_torch_eager(tmp_path, monkeypatch):
+    """planner.rollout_runtime = openvino: every context length, one history (compiled at its shape) and a batch
+    of them (the dynamic model), equal to shared_rollout within fp32 tolerance; the IR saved once per (Tc, H)."""
+    import tempfile
+
+    from socialwm.planner.imagine import shared_rollout
+    from socialwm.planner.rollout_runtime import OpenVINORollout
+    from socialwm.wm.config import WorldModelConfig
+    from socialwm.wm.model import WorldModel
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    torch.manual_seed(0)
+    cfg = WorldModelConfig(tokens=4, dim=16, layers=2, heads=2, history_len=3, horizon_len=4, action_emb_dim=8,
+                           id_hidden=16, id_token_dim=4)
+    wm = WorldModel(cfg, token_dim=8, cache_tokens=4).eval()
+    for p in wm.parameters():
+        torch.nn.init.normal_(p, std=0.2)
+    rollout = OpenVINORollout(wm)
+    for n_ctx in (1, 2, 3):
+        for b, k in ((1, 5), (3, 2), (1, 5)):
+            z = torch.randn(b, n_ctx, 4, 16)
+            a = (torch.rand(b, n_ctx - 1, 3) - 0.5) * 0.2
+            chunks = (torch.rand(b, k, 4, 3) - 0.5) * 0.4
+            with torch.inference_mode():
+                want = shared_rollout(wm, z, a, chunks)
+            got = rollout(z, a, chunks)
+            assert got.shape == want.shape == (b, k, 4, 4, 16)
+            assert float((got - want).abs().max()) <= 1e-4 * float(want.abs().max())
+    saved = sorted(p.name for p in tmp_path.glob("socialwm_openvino/rollout_*/*"))
+    assert saved == ["tc1_h4", "tc2_h4", "tc3_h4"]
+    assert len(rollout.requests) == 6                                    # per Tc: B = 1 at its shape, and batches
+    with pytest.raises(ValueError, match="Tc-1"):
+        rollout(torch.randn(1, 2, 4, 16), torch.zeros(1, 2, 3), torch.zeros(1, 5, 4, 3))
+
+
+def test_an_unknown_rollout_runtime_is_refused():
+    from socialwm.planner.config import PlannerConfig
+
+    with pytest.raises(ValueError):
+        PlannerConfig(rollout_runtime="onnx")
+    with pytest.raises(ValueError, match="rollout_runtime"):
+        policy([chunk(0.1)], None).use_rollout_runtime("onnx")

@@ -59,18 +59,18 @@ def convert(encoder):
     return model
 
 
-def load_or_convert(encoder, core, rebuild: bool = False):
-    """Read the saved IR, or convert and save it (atomically: a directory renamed into place)."""
+def cached_ir(path: Path | None, convert_fn, core, rebuild: bool = False):
+    """The OpenVINO model saved at `path` (a directory), or convert_fn()'s, saved there atomically (a directory
+    renamed into place: concurrent processes never read a half-written IR); path None: converted, not saved."""
     import openvino as ov
 
-    path = ir_cache_dir(encoder)
     if path is None:
-        return convert(encoder)
+        return convert_fn()
     if rebuild:
         shutil.rmtree(path, ignore_errors=True)
     if (path / "model.xml").is_file():
         return core.read_model(path / "model.xml")
-    model = convert(encoder)
+    model = convert_fn()
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=path.parent, prefix=path.name + ".tmp"))
     ov.save_model(model, tmp / "model.xml", compress_to_fp16=False)
@@ -79,6 +79,17 @@ def load_or_convert(encoder, core, rebuild: bool = False):
     except OSError:  # another process saved it first
         shutil.rmtree(tmp, ignore_errors=True)
     return model
+
+
+def load_or_convert(encoder, core, rebuild: bool = False):
+    """Read the encoder's saved IR, or convert and save it."""
+    return cached_ir(ir_cache_dir(encoder), lambda: convert(encoder), core, rebuild)
+
+
+def compile_cpu(core, model, threads: int):
+    """An infer request of `model` on the CPU plugin, fp32, with `threads` intra-op threads."""
+    return core.compile_model(model, "CPU", {**OPENVINO_CPU_CONFIG, "INFERENCE_NUM_THREADS": threads}
+                              ).create_infer_request()
 
 
 class OpenVINOBackbone:
@@ -107,8 +118,6 @@ class OpenVINOBackbone:
     def __call__(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         threads = torch.get_num_threads()
         if threads not in self.requests:
-            compiled = self.core.compile_model(self.model, "CPU",
-                                               {**OPENVINO_CPU_CONFIG, "INFERENCE_NUM_THREADS": threads})
-            self.requests[threads] = compiled.create_infer_request()
+            self.requests[threads] = compile_cpu(self.core, self.model, threads)
         out = self.requests[threads].infer({0: x.detach().float().contiguous().numpy()})
         return tuple(torch.from_numpy(np.array(out[i])) for i in range(len(out)))  # copies: buffers are reused

@@ -45,6 +45,8 @@ class PlannerConfig:
     image_cost: the image goals' cost of a chunk's imagined latents (`socialwm.planner.select.image_cost`):
     'cosine_max' (the paper's eq. 10: minus the best cosine over the chunk's steps), 'cosine_last',
     'cosine_token_max' (mean per-token cosine) or 'mse_last' (DINO-WM / LeWM).
+    rollout_runtime: what runs the world model's rollout of the candidates on the CPU: 'torch' (eager) or
+    'openvino' (compiled from the same weights, fp32; `socialwm.planner.rollout_runtime`); CUDA runs torch.
 
     A field whose metadata names `goals` only affects those goal settings: it is left out of the
     identity of the other settings' evaluation runs (`socialwm.eval.runner.run_hash`).
@@ -66,6 +68,7 @@ class PlannerConfig:
     image_cost: str = field(default="cosine_max", metadata={"choices": list(IMAGE_COSTS), "goals": IMAGE_GOALS})
     num_threads: int = field(default=1, metadata={"min": 0, "max": 256})
     device: str = field(default="cpu", metadata={"choices": ["auto", "cpu", "cuda"]})
+    rollout_runtime: str = field(default="torch", metadata={"choices": ["torch", "openvino"]})
 
     def proposals(self) -> str:
         """The CVAE candidates in words, for the reports: 'K=8 CVAE chunks (prior temperature 2, ...)'."""

@@ -116,6 +116,8 @@ class SocialWMPolicy:
         self.history_len = wm.cfg.history_len
         self.dtype = wm.predictor.head.weight.dtype
         self.device = wm.predictor.head.weight.device
+        # (B, Tc, M, D), (B, Tc-1, 3), (B, K, H, 3) -> (B, K, H, M, D); `use_rollout_runtime` swaps it
+        self.rollout = lambda z, a, c: imagine_candidates(self.wm, z, a, c)
         self.state = None                      # the episode of reset / act
         # the social_wm_plus row (socialwm.planner.recovery): route and yield chunks, the detector, yield modes
         self.recovery = None
@@ -123,6 +125,18 @@ class SocialWMPolicy:
             if robot_cfg is None:
                 raise ValueError("the recovery's route and yield chunks need the robot's config (robot_cfg)")
             self.recovery = Recovery(recovery_cfg, robot_cfg, wm.cfg.horizon_len)
+
+    def use_rollout_runtime(self, runtime: str) -> "SocialWMPolicy":
+        """Run the candidates' rollout on 'torch' (eager) or 'openvino' (socialwm.planner.rollout_runtime)."""
+        if runtime == "openvino":
+            if self.device.type != "cpu":
+                raise ValueError(f"planner.rollout_runtime=openvino runs on the CPU, not {self.device}")
+            from socialwm.planner.rollout_runtime import OpenVINORollout
+
+            self.rollout = OpenVINORollout(self.wm)
+        elif runtime != "torch":
+            raise ValueError(f"planner.rollout_runtime={runtime!r}: must be 'torch' or 'openvino'")
+        return self
 
     # ---- latents -----------------------------------------------------------------------------
     def _jpeg(self, rgb: np.ndarray) -> np.ndarray:
@@ -212,8 +226,8 @@ class SocialWMPolicy:
         def imagine(c: torch.Tensor) -> torch.Tensor:                                   # (B, N, H, M, D)
             out = [None] * len(states)
             for idx in groups.values():
-                z = imagine_candidates(self.wm, torch.stack([states[i].z_hist for i in idx]),
-                                       torch.stack([a_ctx[i] for i in idx]), c[idx])
+                z = self.rollout(torch.stack([states[i].z_hist for i in idx]), torch.stack([a_ctx[i] for i in idx]),
+                                 c[idx])
                 for j, i in enumerate(idx):
                     out[i] = z[j]
             return torch.stack(out)
@@ -295,7 +309,8 @@ def build_social_wm(sim_cfg, encoder_cfg, wm_path: str, cvae_path: str, planner_
     chunks = PROPOSERS[proposer](wm, planner_cfg, device, dict(cvae_path=cvae_path, cem_cfg=cem_cfg,
                                                                diffusion_path=diffusion_path))
     encoder = make_encoder(dataclasses.replace(encoder_cfg, device=device))
-    return SocialWMPolicy(wm, encoder, chunks, planner_cfg.candidates, tau if safety else None, planner_cfg.fallback,
-                          jpeg_quality if planner_cfg.jpeg_roundtrip else None, name=name,
-                          safety_metric=planner_cfg.safety_metric, position_distance=planner_cfg.position_distance,
-                          image_cost_kind=planner_cfg.image_cost, recovery_cfg=recovery_cfg, robot_cfg=sim_cfg.robot)
+    policy = SocialWMPolicy(wm, encoder, chunks, planner_cfg.candidates, tau if safety else None, planner_cfg.fallback,
+                            jpeg_quality if planner_cfg.jpeg_roundtrip else None, name=name,
+                            safety_metric=planner_cfg.safety_metric, position_distance=planner_cfg.position_distance,
+                            image_cost_kind=planner_cfg.image_cost, recovery_cfg=recovery_cfg, robot_cfg=sim_cfg.robot)
+    return policy.use_rollout_runtime(planner_cfg.rollout_runtime if device == "cpu" else "torch")
