@@ -81,12 +81,12 @@ class OpenVINORollout:
                                           dynamic_shapes=({0: b}, {0: b}, {0: b, 1: k}))
             return ov.convert_model(program)
 
-    def _request(self, tc: int, h: int, threads: int):
-        """An infer request of the (context length, horizon)'s model; the model is checked against torch eager
-        on a probe the first time (a mismatch rebuilds the saved IR once, then raises)."""
+    def _model(self, tc: int, h: int, threads: int):
+        """The (context length, horizon)'s model, checked against torch eager on a probe the first time (a
+        mismatch rebuilds the saved IR once, then raises); the check's request serves the batches at `threads`."""
         model = self.models.get((tc, h))
         if model is not None:
-            return compile_cpu(self.core, model, threads)
+            return model
         z, a, f = _probe(self.wm, tc, h)
         with torch.inference_mode():
             want = shared_rollout(self.wm, z, a, f)
@@ -96,7 +96,8 @@ class OpenVINORollout:
             err = float((self._infer(request, z, a, f) - want).abs().max() / want.abs().max().clamp_min(1e-12))
             if err <= PROBE_RTOL:
                 self.models[(tc, h)] = model
-                return request
+                self.requests[(tc, h, threads, None)] = request
+                return model
         raise RuntimeError(f"the OpenVINO rollout (Tc={tc}) differs from torch eager by {err:.2e} (relative) "
                            f"> {PROBE_RTOL}; use planner.rollout_runtime: torch")
 
@@ -116,13 +117,12 @@ class OpenVINORollout:
         key = (tc, h, threads, static)
         request = self.requests.get(key)
         if request is None:
-            if static is None:
-                request = self._request(tc, h, threads)
-            else:
-                self._request(tc, h, threads)                          # converted and checked once
-                model = self.models[(tc, h)].clone()
-                model.reshape({model.inputs[0]: list(z_ctx.shape), model.inputs[1]: list(a_ctx.shape),
-                               model.inputs[2]: list(a_future.shape)})
-                request = compile_cpu(self.core, model, threads)
-            self.requests[key] = request
+            model = self._model(tc, h, threads)
+            request = self.requests.get(key)                                # the check's, for batches
+            if request is None:
+                if static is not None:
+                    model = model.clone()
+                    model.reshape({model.inputs[0]: list(z_ctx.shape), model.inputs[1]: list(a_ctx.shape),
+                                   model.inputs[2]: list(a_future.shape)})
+                request = self.requests[key] = compile_cpu(self.core, model, threads)
         return self._infer(request, z_ctx, a_ctx, a_future).to(z_ctx.dtype)
