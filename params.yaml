@@ -112,6 +112,11 @@ train_wm:                  # stage 03
   lambda_id: 0.1
   lambda_id_imagined: 0.0
   id_imagined_detach: false # true: that term trains the ID head only, not the predictor (docs/method.md)
+  lambda_act: 0.0          # action-contrastive term (ours; 0 = the paper's objective; docs/method.md)
+  act_negatives: 4         # ... other windows' actions per window ...
+  act_perturbed: 0         # ... and perturbed copies of its own (normalised units, std act_perturb_std)
+  act_perturb_std: 0.5
+  act_temperature: 0.05    # ... InfoNCE over squared errors at this fraction of the copy-last error
   sigreg_projections: 256
   sigreg_knots: 17
   sigreg_t_max: 3.0

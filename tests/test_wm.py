@@ -325,3 +325,35 @@ def test_a_detached_imagined_id_term_trains_the_id_head_but_not_the_predictor(da
                          sum(float(p.grad.abs().sum()) for p in model.inverse_dynamics.parameters()))
     assert grads[False][0] > 0 and grads[True][0] == 0.0
     assert grads[False][1] > 0 and grads[True][1] > 0
+
+
+def test_the_action_contrast_is_chance_for_an_action_blind_predictor_and_teaches_one_to_read_the_chunk(data):
+    """lambda_act's InfoNCE: log(1 + N) with nothing won while the predictor ignores the actions (their
+    embedding zero-initialised, AdaLN-zero), and a few optimiser steps on that term alone make the
+    windows' own actions predict better than other windows' and than noisy copies of their own (the
+    share above chance 1 / (1 + N)); without negatives the config is refused."""
+    from socialwm.wm.train import Objective
+
+    val = open_split(*data, "val")
+    batch = Windows(val, TINY.history_len + TINY.horizon_len).batch(np.arange(16))
+    torch.manual_seed(0)
+    model = WorldModel(TINY, val[0].tokens.shape[-1], val[0].tokens.shape[1], LOW, HIGH)
+    cfg = replace(FAST, lambda_act=1.0, act_negatives=2, act_perturbed=1)
+    objective = Objective(model, cfg, "none")
+    gen = torch.Generator().manual_seed(0)
+    out = objective(batch["tokens"], batch["nominal"], batch["realized"], gen)
+    assert float(out["act"]) == pytest.approx(np.log(4.0), abs=1e-5)
+    assert float(out["act_acc"]) == 0.0
+    assert "act" not in Objective(model, replace(FAST, lambda_act=0.0), "none")(
+        batch["tokens"], batch["nominal"], batch["realized"])
+    opt = torch.optim.Adam(model.predictor.parameters(), lr=3e-3)
+    for _ in range(40):
+        out = objective(batch["tokens"], batch["nominal"], batch["realized"], gen)
+        opt.zero_grad()
+        out["act"].backward()
+        opt.step()
+    out = objective(batch["tokens"], batch["nominal"], batch["realized"], torch.Generator().manual_seed(1))
+    assert float(out["act"]) < np.log(4.0) - 0.2
+    assert float(out["act_acc"]) > 0.5
+    with pytest.raises(ValueError, match="needs negatives"):
+        replace(FAST, lambda_act=1.0, act_negatives=0, act_perturbed=0)

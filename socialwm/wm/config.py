@@ -63,6 +63,12 @@ class TrainWMConfig(TrainingConfig):
     labelled with the realized actions: the transitions the planner scores (0 = the paper's objective);
     id_imagined_detach: that term's gradient stops at the imagined latents, so the ID head learns to read
     the predictor's transitions but the predictor is not trained to write the action into them (docs/method.md).
+    lambda_act weighs an action-contrastive term (ours; 0 = the paper's objective): the teacher-forced
+    predictions with the window's own actions must be nearer the next latents than those with the actions of
+    act_negatives other windows of the batch and of act_perturbed noisy copies of its own (Gaussian,
+    act_perturb_std in normalised action units, clipped to the bounds): InfoNCE over squared errors, at
+    act_temperature times the copy-last error, so that what the model imagines depends on the chunk it is
+    given (docs/method.md).
     sigreg_projections: fresh random directions per step; sigreg_knots on [0, sigreg_t_max].
     diag_*: the residual diagnostic (diag_bootstrap: resamples over episodes of its AUROC interval,
     0 = no interval). max_train_minutes applies per phase (pretrain, each variant).
@@ -79,6 +85,11 @@ class TrainWMConfig(TrainingConfig):
     lambda_id: float = field(default=0.1, metadata={"min": 0.0, "max": 1000.0})
     lambda_id_imagined: float = field(default=0.0, metadata={"min": 0.0, "max": 1000.0})
     id_imagined_detach: bool = False
+    lambda_act: float = field(default=0.0, metadata={"min": 0.0, "max": 1000.0})
+    act_negatives: int = field(default=4, metadata={"min": 0, "max": 64})
+    act_temperature: float = field(default=0.05, metadata={"min": 1e-4, "max": 100.0})
+    act_perturbed: int = field(default=0, metadata={"min": 0, "max": 64})
+    act_perturb_std: float = field(default=0.5, metadata={"min": 0.0, "max": 10.0})
     sigreg_projections: int = field(default=256, metadata={"min": 1, "max": 65536})
     sigreg_knots: int = field(default=17, metadata={"min": 3, "max": 257})
     sigreg_t_max: float = field(default=3.0, metadata={"min": 0.1, "max": 20.0})
@@ -90,6 +101,8 @@ class TrainWMConfig(TrainingConfig):
         check_bounds(self)
         if not self.variants:
             raise ValueError("TrainWMConfig.variants must name at least one of " + ", ".join(VARIANTS))
+        if self.lambda_act > 0 and self.act_negatives + self.act_perturbed == 0:
+            raise ValueError("train_wm.lambda_act > 0 needs negatives: act_negatives or act_perturbed >= 1")
         for v in self.variants:
             if v not in VARIANTS:
                 raise ValueError(f"TrainWMConfig.variants: unknown variant {v!r} (choose from {', '.join(VARIANTS)})")

@@ -73,6 +73,9 @@ class Objective(nn.Module):
             ol_copy = (z[:, T - 1:T] - z[:, T:T + H]).float().square().mean()
         out = {"tf": tf, "ol": ol, "sig": sig, "tf_copy": tf_copy, "ol_copy": ol_copy}
         loss = cfg.lambda_tf * tf + cfg.lambda_ol * ol + cfg.lambda_sig * sig
+        if cfg.lambda_act > 0:
+            out["act"], out["act_acc"] = self.action_contrast(z, a, pred, tf_copy, generator)
+            loss = loss + cfg.lambda_act * out["act"]
         if self.id_mode != "none":
             target = m.actions.normalize(realized)
             z_in = z.detach() if self.id_mode == "probe" else z
@@ -94,6 +97,32 @@ class Objective(nn.Module):
                 loss = loss + cfg.lambda_id_imagined * out["id_imagined"]
         out["loss"] = loss
         return out
+
+
+    def action_contrast(self, z, a, pred, copy_err, generator=None):
+        """InfoNCE of the teacher-forced predictions (B, T, M, D) with the windows' own actions against those
+        with the actions of other windows of the batch (a random shift per negative) and with noisy copies of
+        their own: per window and position, the logits are minus the squared errors to the next latent over
+        temperature x the batch's copy-last error. Returns (loss, share of windows x positions where the own
+        actions' error is the lowest)."""
+        m, cfg = self.model, self.cfg
+        T, b = m.cfg.history_len, z.shape[0]
+        target = z[:, 1:T + 1]
+        shifts = (torch.randperm(b - 1, generator=generator)[:cfg.act_negatives] + 1).tolist() if b > 1 else []
+        errs = [(pred - target).float().square().mean(dim=(2, 3))]                   # (B, T) each
+        negatives = [torch.roll(a[:, :T], shift, dims=0) for shift in shifts]
+        for _ in range(cfg.act_perturbed):                                            # near misses of the own actions
+            noise = torch.randn(a[:, :T].shape, generator=generator).to(a) * cfg.act_perturb_std
+            negatives.append((a[:, :T] + noise).clamp(-1.0, 1.0))
+        for other_a in negatives:
+            other = m.predictor(z[:, :T], other_a)
+            errs.append((other - target).float().square().mean(dim=(2, 3)))
+        if len(errs) == 1:                                                            # a batch of one window
+            return pred.new_zeros(()).float(), pred.new_zeros(()).float()
+        err = torch.stack(errs, dim=-1)                                                  # (B, T, 1+N)
+        logits = -err / (cfg.act_temperature * copy_err.clamp_min(1e-8))
+        loss = -torch.log_softmax(logits, dim=-1)[..., 0].mean()
+        return loss, (err[..., 0] < err[..., 1:].amin(dim=-1)).float().mean().detach()
 
 
 # ------------------------------------------------------------------------------------------
