@@ -98,7 +98,6 @@ class Objective(nn.Module):
         out["loss"] = loss
         return out
 
-
     def action_contrast(self, z, a, pred, copy_err, generator=None):
         """InfoNCE of the teacher-forced predictions (B, T, M, D) with the windows' own actions against those
         with the actions of other windows of the batch (a random shift per negative) and with noisy copies of
@@ -107,19 +106,16 @@ class Objective(nn.Module):
         actions' error is the lowest)."""
         m, cfg = self.model, self.cfg
         T, b = m.cfg.history_len, z.shape[0]
-        target = z[:, 1:T + 1]
+        own = a[:, :T]
         shifts = (torch.randperm(b - 1, generator=generator)[:cfg.act_negatives] + 1).tolist() if b > 1 else []
-        errs = [(pred - target).float().square().mean(dim=(2, 3))]                   # (B, T) each
-        negatives = [torch.roll(a[:, :T], shift, dims=0) for shift in shifts]
+        negatives = [torch.roll(own, shift, dims=0) for shift in shifts]
         for _ in range(cfg.act_perturbed):                                            # near misses of the own actions
-            noise = torch.randn(a[:, :T].shape, generator=generator).to(a) * cfg.act_perturb_std
-            negatives.append((a[:, :T] + noise).clamp(-1.0, 1.0))
-        for other_a in negatives:
-            other = m.predictor(z[:, :T], other_a)
-            errs.append((other - target).float().square().mean(dim=(2, 3)))
-        if len(errs) == 1:                                                            # a batch of one window
+            noise = torch.randn(own.shape, generator=generator).to(own) * cfg.act_perturb_std
+            negatives.append((own + noise).clamp(-1.0, 1.0))
+        if not negatives:                                                             # one window, no perturbed copies
             return pred.new_zeros(()).float(), pred.new_zeros(()).float()
-        err = torch.stack(errs, dim=-1)                                                  # (B, T, 1+N)
+        preds = [pred] + [m.predictor(z[:, :T], other) for other in negatives]
+        err = torch.stack([(p - z[:, 1:T + 1]).float().square().mean(dim=(2, 3)) for p in preds], dim=-1)  # (B, T, 1+N)
         logits = -err / (cfg.act_temperature * copy_err.clamp_min(1e-8))
         loss = -torch.log_softmax(logits, dim=-1)[..., 0].mean()
         return loss, (err[..., 0] < err[..., 1:].amin(dim=-1)).float().mean().detach()
