@@ -245,6 +245,9 @@ eval:                      # stages 06 / 07: closed loop, no keep-out gate (docs
     max_detour_m: 15.0     # a detour at most this much longer, else yield again
     detour_steps: 150      # steps the detour is followed
     primitives: true       # score the 5 fixed yield chunks (back off, step aside) beside the proposer's
+    yield_move: primitives # those chunks: primitives (the fixed ones) | turn_and_walk (turn toward a free point beside or behind
+                           #   the blocked way, then walk to it; see docs/method.md, "Recovery")
+    yield_distance_m: 0.8  # turn_and_walk: how far from where it got stuck
   # image-goal diagnostics (stage 07 -> eval_image/diagnostics.json; docs/metrics.md)
   diag_radii_m: [0.5, 1.0]         # closest-approach SR radii (the headline SR stays at sim.episode.success_radius_m)
   diag_landscape_episodes: 1       # routes whose goal + diag_landscape_nodes nodes get a cost landscape (0 = none)

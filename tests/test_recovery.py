@@ -16,7 +16,7 @@ from test_planner import FakeEncoder, LineWorld  # the planner tests' stand-ins 
 
 from socialwm.eval.policy import EpisodeContext
 from socialwm.planner.config import RecoveryConfig
-from socialwm.planner.recovery import BACKOFF, HOLD, Recovery, blocked_field, primitives
+from socialwm.planner.recovery import BACKOFF, HOLD, Recovery, blocked_field, primitives, pursuit_chunk, yield_targets
 from socialwm.planner.social_wm import SocialWMPolicy
 from socialwm.sim import geodesic as G
 from socialwm.sim.config import RobotConfig
@@ -48,6 +48,7 @@ class Standoff:
         self.robot = np.array([1.0, 1.0, 0.0])
         self.ped = np.array([4.8, 1.0]) if with_pedestrian else None
         self.route = [np.array([4.0, 1.0]), np.array([3.3, 1.8])]     # through the door, then aside
+        self.actions = []                                             # the robot's, one per step
 
     def blocked(self, pose) -> bool:
         if self.ped is None:
@@ -58,6 +59,7 @@ class Standoff:
         return 0.0 < ahead < 1.0 and abs(aside) < 0.6
 
     def step(self, action):
+        self.actions.append(np.asarray(action, np.float64))
         x, y, th = self.robot
         c, s = math.cos(th), math.sin(th)
         self.robot = np.array([x + c * action[0] - s * action[1], y + s * action[0] + c * action[1], th + action[2]])
@@ -108,9 +110,11 @@ def play(recovery: RecoveryConfig | None, with_pedestrian=True, max_steps=200):
     policy.reset(EpisodeContext(spec={}, goal_setting="final_position", goal_xy=goal, route=route,
                                 nav_grid=grid, goal_field=G.distance_field(grid, goal)))
     for step in range(max_steps):
+        policy.world_actions = world.actions
         if np.hypot(*(world.robot[:2] - goal)) < 0.2:
             return step, policy
         world.step(policy.act({"rgb": np.zeros((8, 8, 3), np.uint8), "pose": world.robot.copy()}, {}))
+        policy.world_actions = world.actions
     return None, policy
 
 
@@ -197,3 +201,48 @@ def test_each_mode_chooses_only_from_its_own_extra_chunks():
     rs.mode = BACKOFF
     assert rec.selectable(rs, k).tolist() == [True] * k + [True] * 5 + [False] * 2
     assert rec.n_extra == 7
+
+
+def test_turn_and_walk_yields_by_turning_and_walking_forward_then_gets_through():
+    steps, policy = play(RecoveryConfig(yield_move="turn_and_walk", backoff_steps=12))
+    assert steps is not None
+    log = policy.episode_log()
+    assert BACKOFF in log["recovery_mode"] and HOLD in log["recovery_mode"]
+    # what it did while backing off: turning in place and walking forward only (what the world model saw)
+    moves = np.asarray(policy.world_actions)[log["recovery_mode"] == BACKOFF]
+    assert float(np.abs(moves[:, 2]).max()) > 0.3 and float(moves[:, 0].max()) > 0.1      # it turned and walked
+    assert np.all(np.abs(moves[:, 1]) < 1e-9) and np.all(moves[:, 0] > -1e-9)
+
+
+def test_turn_and_walk_targets_lie_beside_the_blocked_way_or_behind_it_on_free_map_cells():
+    goal = np.array([7.0, 1.0])
+    field = G.distance_field(corridor(), goal)
+    beside = sorted(yield_targets(field, np.array([2.0, 1.0]), 0.8, 0.5, 0.35), key=lambda t: t[1])
+    assert len(beside) == 2                                    # the corridor is 2 m wide: 0.5 m aside is free
+    for t, y in zip(beside, (0.5, 1.5)):                       # square to the way (east), one each side
+        assert abs(t[0] - 2.0) < 0.05 and abs(t[1] - y) < 0.01
+    behind = yield_targets(field, np.array([2.0, 1.0]), 0.8, 0.8, 0.35)
+    assert len(behind) == 2                                    # 0.8 m aside is too near the walls: back off at 135 deg
+    for t in behind:
+        assert abs(t[0] - (2.0 - 0.8 / math.sqrt(2))) < 0.05 and abs(abs(t[1] - 1.0) - 0.8 / math.sqrt(2)) < 0.05
+    assert yield_targets(field, goal, 0.8, 0.5, 0.35) == []    # at the goal the way has no direction
+
+
+def test_pursuit_chunk_turns_in_place_before_it_walks_and_never_moves_sideways_or_back():
+    robot = RobotConfig()
+    chunk = pursuit_chunk(np.zeros(3), np.array([0.0, 0.8]), robot, 6)
+    fwd, lat, yaw = chunk.unbind(-1)
+    assert torch.all(lat == 0) and torch.all(fwd >= 0)
+    assert torch.all(fwd[:3] == 0) and float(fwd[3:].min()) > 0      # 90 degrees to turn at 0.35 rad per step
+    assert torch.all(yaw >= 0) and float(yaw.max()) == pytest.approx(robot.yaw_max_rad)
+    from socialwm.kinematics import integrate_chunk
+
+    end = integrate_chunk(chunk[None], torch.zeros(3))[0, -1]
+    assert float(torch.hypot(end[0], end[1] - 0.8)) < 0.8       # closer to the target, not past it
+
+
+def test_turn_and_walk_needs_the_yield_chunks_slot():
+    with pytest.raises(ValueError, match="needs primitives"):
+        RecoveryConfig(yield_move="turn_and_walk", primitives=False)
+    with pytest.raises(ValueError, match="must be one of"):
+        RecoveryConfig(yield_move="sidestep")

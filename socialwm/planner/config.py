@@ -116,8 +116,12 @@ class RecoveryConfig:
     within replan_radius_m of an earlier one removes the map's nodes within block_radius_m of the path's
     point block_ahead_m ahead and follows the geodesic field around them for detour_steps steps, if it is
     at most max_detour_m longer; primitives: score the fixed yield chunks (back off, step aside) beside
-    the proposer's, selectable while backing off; route_candidates: score the map route follower's
-    chunk (full and half speed) beside the proposer's while planning normally."""
+    the proposer's, selectable while backing off; yield_move: what those chunks are: 'primitives' (back
+    off straight or to a side, step aside) or 'turn_and_walk' (turn toward a free point yield_distance_m
+    from where the robot got stuck, beside or behind the blocked way on the map, then walk to it: only
+    turning in place and forward moves, which the world model has seen and the camera looks along);
+    route_candidates: score the map route follower's chunk (full and half speed) beside the proposer's
+    while planning normally."""
 
     window_steps: int = field(default=40, metadata={"min": 2, "max": 10000})
     min_progress_m: float = field(default=0.3, metadata={"min": 0.0, "max": 100.0})
@@ -130,7 +134,12 @@ class RecoveryConfig:
     max_detour_m: float = field(default=15.0, metadata={"min": 0.0, "max": 1000.0})
     detour_steps: int = field(default=150, metadata={"min": 1, "max": 100000})
     primitives: bool = True
+    yield_move: str = field(default="primitives", metadata={"choices": ["primitives", "turn_and_walk"]})
+    yield_distance_m: float = field(default=0.8, metadata={"min": 0.1, "max": 5.0})
     route_candidates: bool = True
 
     def __post_init__(self):
         check_bounds(self)
+        if self.yield_move != "primitives" and not self.primitives:
+            raise ValueError(f"RecoveryConfig.yield_move={self.yield_move!r} fills the yield chunks' slot: "
+                             "it needs primitives: true")

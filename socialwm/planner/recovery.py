@@ -15,7 +15,11 @@ pedestrian positions):
 - **Yield primitives**, selectable while backing off only: fixed chunks the behaviour data never
   holds (back off straight, back off to either side, step aside); the proposer is trained on data
   without retreats and never offers one. The camera sees 90 degrees ahead, so a retreat is blind:
-  in normal planning they stay out of the choice.
+  in normal planning they stay out of the choice. The world model cannot read these moves back from
+  its imagination either (their c_safe is far above tau), so `yield_move = turn_and_walk` replaces
+  them by the turn-then-walk pursuit of free map points beside or behind the blocked way
+  (`yield_targets`, `pursuit_chunk`): turning in place and walking forward, which the behaviour data
+  holds and the camera looks along.
 - **A no-progress detector.** The robot's geodesic distance to its goal (on the field it follows) is
   kept per step; when it has not dropped by `min_progress_m` over the last `window_steps`, the robot is
   stuck (a pedestrian holding a doorway, no admissible candidate, or a planner circling in place).
@@ -58,6 +62,7 @@ class RecoveryState:
     detections: int = 0
     replans: int = 0
     follower: object = None                           # the route follower of the route chunks
+    yield_xy: list = field(default_factory=list)      # turn_and_walk: the free points it may yield to
 
     def detour_at(self, step: int):
         """The detour field while it holds at `step`, else None."""
@@ -77,6 +82,72 @@ def integrate_pose(pose, action) -> tuple[float, float, float]:
     x, y, th = float(pose[0]), float(pose[1]), float(pose[2])
     c, s = math.cos(th), math.sin(th)
     return x + c * action[0] - s * action[1], y + s * action[0] + c * action[1], th + action[2]
+
+
+YIELD_BEARINGS_DEG = (90.0, 135.0, 180.0)   # turn_and_walk's yield directions from the blocked one: beside, behind
+
+
+def pursuit_chunk(pose, target, robot_cfg, horizon: int, speed: float = 1.0, align_rad: float = 0.6):
+    """(H, 3) turn toward `target` (x, y) and walk to it: turning in place while the heading error exceeds
+    align_rad, else forward at `speed` x fwd_max_m x cos^2(error) (never past the target), no lateral move."""
+    p, out = (float(pose[0]), float(pose[1]), float(pose[2])), []
+    for _ in range(horizon):
+        dx, dy = float(target[0]) - p[0], float(target[1]) - p[1]
+        dist = math.hypot(dx, dy)
+        err = (math.atan2(dy, dx) - p[2] + math.pi) % (2 * math.pi) - math.pi
+        yaw = min(max(err, -robot_cfg.yaw_max_rad), robot_cfg.yaw_max_rad)
+        fwd = 0.0
+        if dist > 0.05 and abs(err) < align_rad:
+            fwd = min(speed * robot_cfg.fwd_max_m * math.cos(err) ** 2, dist)
+        out.append((fwd, 0.0, yaw))
+        p = integrate_pose(p, out[-1])
+    return torch.tensor(out, dtype=torch.float32)
+
+
+def path_point_ahead(field_, xy, ahead_m: float):
+    """(node, (2,) point, metres walked) `ahead_m` of path ahead of `xy` along the field's shortest path, from
+    the node nearest `xy` (the source, if nearer)."""
+    grid = field_.grid
+    node = grid.node(xy)
+    walked, point = 0.0, grid.node_xy[node]
+    while walked < ahead_m and node != field_.source_node and field_.pred[node] >= 0:
+        nxt = int(field_.pred[node])
+        walked += float(np.hypot(*(grid.node_xy[nxt] - grid.node_xy[node])))
+        node, point = nxt, grid.node_xy[nxt]
+    return node, point, walked
+
+
+def yield_targets(field_, xy, ahead_m: float, distance_m: float, min_clearance_m: float) -> list:
+    """Up to two free points `distance_m` from `xy` to step out of the way of whoever holds the path ahead:
+    the way is blocked toward the path's point `ahead_m` ahead; the candidates lie at YIELD_BEARINGS_DEG to
+    either side of that direction (beside first, then behind), on navigable cells with at least
+    `min_clearance_m` to the walls and in line of sight of `xy` on the map; of each pair the side with more
+    clearance first. [] when the path has no direction (the robot is at its source) or nothing is free."""
+    from socialwm.sim.geodesic import line_of_sight
+
+    grid = field_.grid
+    xy = np.asarray(xy, np.float64)[:2]
+    _, point, walked = path_point_ahead(field_, xy, ahead_m)
+    u = point - xy
+    if walked <= 0.0 or float(np.hypot(*u)) < 1e-6:
+        return []
+    base = math.atan2(u[1], u[0])
+    out = []
+    for bearing in YIELD_BEARINGS_DEG:
+        pair = []
+        for sign in ((1.0, -1.0) if bearing % 180.0 else (1.0,)):
+            a = base + sign * math.radians(bearing)
+            t = xy + distance_m * np.array([math.cos(a), math.sin(a)])
+            cell = grid.cell(t)
+            H, W = grid.shape
+            inside = 0 <= (t[0] - grid.origin[0]) / grid.res_m < W and 0 <= (t[1] - grid.origin[1]) / grid.res_m < H
+            clear = float(grid.clearance.reshape(-1)[cell])
+            if inside and grid.node_of_cell[cell] >= 0 and clear >= min_clearance_m and line_of_sight(grid, xy, t):
+                pair.append((clear, t))
+        out += [t for _, t in sorted(pair, key=lambda c: -c[0])]
+        if len(out) >= 2:
+            break
+    return out[:2]
 
 
 def field_path(field_, xy, step_nodes: int = 5) -> np.ndarray:
@@ -99,12 +170,8 @@ def blocked_field(field_, robot_xy, block_ahead_m: float, block_radius_m: float)
     from socialwm.sim.geodesic import Field
 
     grid = field_.grid
-    start = node = grid.node(robot_xy)
-    walked, point = 0.0, grid.node_xy[node]
-    while walked < block_ahead_m and node != field_.source_node and field_.pred[node] >= 0:
-        nxt = int(field_.pred[node])
-        walked += float(np.hypot(*(grid.node_xy[nxt] - grid.node_xy[node])))
-        node, point = nxt, grid.node_xy[nxt]
+    start = grid.node(robot_xy)
+    _, point, _ = path_point_ahead(field_, robot_xy, block_ahead_m)
     near = np.hypot(*(grid.node_xy - point).T) < block_radius_m
     if near[start] or near[field_.source_node]:
         return None, point
@@ -157,10 +224,22 @@ class Recovery:
 
     def extra_chunks(self, rs: RecoveryState, step: int, pose, goal_xy) -> torch.Tensor:
         """(n_extra, H, 3): the yield primitives, then the route chunks (as configured)."""
-        parts = [self.primitives] if self.cfg.primitives else []
+        parts = [self.yield_chunks(rs, pose)] if self.cfg.primitives else []
         if self.cfg.route_candidates:
             parts.append(self.route_chunks(rs, step, pose, goal_xy))
         return torch.cat(parts) if parts else torch.zeros(0, self.horizon, 3)
+
+    def yield_chunks(self, rs: RecoveryState, pose) -> torch.Tensor:
+        """(N_PRIMITIVES, H, 3): the fixed primitives, or (turn_and_walk, while backing off) the walk to each
+        yield target at full and half speed, padded with standing still."""
+        if self.cfg.yield_move == "primitives":
+            return self.primitives
+        out = torch.zeros(N_PRIMITIVES, self.horizon, 3)
+        if rs.mode == BACKOFF:
+            for j, t in enumerate(rs.yield_xy[:2]):
+                for m, speed in enumerate((1.0, 0.5)):
+                    out[2 * j + m] = pursuit_chunk(pose, t, self.robot_cfg, self.horizon, speed)
+        return out
 
     def selectable(self, rs: RecoveryState, k: int) -> torch.Tensor:
         """(k + n_extra,) bool: which candidates the choice may take in the current mode: the proposer's
@@ -179,6 +258,11 @@ class Recovery:
         from socialwm.kinematics import integrate_chunk
 
         end = integrate_chunk(chunks, torch.as_tensor(pose, dtype=chunks.dtype))[:, -1, :2]
+        if self.cfg.yield_move == "turn_and_walk":
+            if not rs.yield_xy:                                       # nowhere to go: stand
+                return (chunks[:, :, :2].abs().sum(dim=(1, 2)) > 0).to(chunks.dtype)
+            targets = torch.as_tensor(np.stack(rs.yield_xy), dtype=chunks.dtype)
+            return (end[:, None, :] - targets[None]).norm(dim=-1).min(dim=1).values
         stuck = torch.as_tensor(rs.stuck_xy[-1], dtype=chunks.dtype)
         return -(end - stuck).norm(dim=-1)
 
@@ -190,6 +274,8 @@ class Recovery:
         if rs.detour is not None and step >= rs.detour_until:
             rs.detour, rs.dist, rs.last_fire = None, [], step       # back on the planner's field: a new window
         rs.dist.append(active.distance(xy) if active is not None else float("nan"))
+        if rs.mode == BACKOFF and any(math.hypot(xy[0] - t[0], xy[1] - t[1]) < 0.1 for t in rs.yield_xy):
+            rs.mode_until = step + 1                                  # arrived where it yields: hold now
         if rs.mode != NORMAL and step + 1 >= rs.mode_until:
             if rs.mode == BACKOFF and cfg.hold_steps > 0:
                 rs.mode, rs.mode_until = HOLD, step + 1 + cfg.hold_steps
@@ -214,5 +300,8 @@ class Recovery:
                 rs.dist = [detour.distance(xy)]
         if cfg.backoff_steps > 0:
             rs.mode, rs.mode_until = BACKOFF, step + 1 + cfg.backoff_steps
+            if cfg.yield_move == "turn_and_walk" and active is not None:
+                rs.yield_xy = yield_targets(active, xy, cfg.block_ahead_m, cfg.yield_distance_m,
+                                            self.robot_cfg.radius_m + 0.1)
         elif cfg.hold_steps > 0:
             rs.mode, rs.mode_until = HOLD, step + 1 + cfg.hold_steps
