@@ -246,7 +246,7 @@ eval:                      # stages 06 / 07: closed loop, no keep-out gate (docs
     detour_steps: 150      # steps the detour is followed
     primitives: true       # score the 5 fixed yield chunks (back off, step aside) beside the proposer's
     yield_move: primitives # those chunks: primitives (the fixed ones) | turn_and_walk (turn toward a free point beside or behind
-                           #   the blocked way, then walk to it; see docs/method.md, "Recovery")
+                           #   the blocked way, then walk to it; see docs/method.md, "Social-WM+")
     yield_distance_m: 0.8  # turn_and_walk: how far from where it got stuck
   # image-goal diagnostics (stage 07 -> eval_image/diagnostics.json; docs/metrics.md)
   diag_radii_m: [0.5, 1.0]         # closest-approach SR radii (the headline SR stays at sim.episode.success_radius_m)

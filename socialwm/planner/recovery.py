@@ -3,7 +3,7 @@ the paper's).
 
 The paper's planner waits whenever no candidate is admissible, and our pedestrians stop short of a
 robot that stands still, so a robot and a pedestrian meeting in a doorway can wait for each other
-until the episode times out (docs/method.md, "Recovery"). This module adds what the robot can do
+until the episode times out (docs/method.md, "Social-WM+"). This module adds what the robot can do
 about it from what it has (its camera through the world model, its pose and the scene's map; never
 pedestrian positions):
 
