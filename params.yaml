@@ -124,6 +124,8 @@ train_wm:                  # stage 03
   diag_max_episodes: 0
   diag_conflict_radius_m: 1.5
   diag_bootstrap: 500      # resamples (over episodes) of the residual AUROC's 95% interval
+  diag_pedestrian_epochs: 4     # the pedestrian probe on the planner's latents (socialwm/wm/pedestrians.py; 0 = off)
+  diag_pedestrian_frames: 60000 # ... fit on at most this many train frames (0 = all)
   seed: 0
   num_threads: 0
   device: auto
@@ -389,7 +391,8 @@ profiles:
     encode_cache:
       batch_size: 16
     world_model: {tokens: 4, dim: 32, layers: 1, heads: 2, history_len: 3, horizon_len: 3, action_emb_dim: 16, id_hidden: 64, id_token_dim: 8}
-    train_wm: {pretrain_epochs: 2, joint_epochs: 2, batch_size: 16, lr: 0.001, sigreg_projections: 32, val_windows: 200, diag_bootstrap: 20, progress: false}
+    train_wm: {pretrain_epochs: 2, joint_epochs: 2, batch_size: 16, lr: 0.001, sigreg_projections: 32, val_windows: 200, diag_bootstrap: 20,
+               diag_pedestrian_epochs: 1, progress: false}
     cvae: {latent_dim: 4, hidden: 32, layers: 1}
     train_cvae: {epochs: 2, batch_size: 32, val_windows: 100, eval_k: 4, progress: false}
     rl: {hidden: 32, rollout_steps: 32, dyn_deter: 16, dyn_stoch: 4, dyn_buffer: 400, dyn_warmup: 128, dyn_batches: 1,

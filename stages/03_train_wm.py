@@ -1,6 +1,7 @@
 """Stage 03: train the safety-aware latent world model (+ ablation variant) and run the residual diagnostic.
 
-Reads:  params.yaml sections `world_model`, `train_wm` (and `sim.robot` for the action bounds);
+Reads:  params.yaml sections `world_model`, `train_wm` (and `sim.robot` for the action bounds, `sim.camera` for
+        the pedestrian probe's field of view);
         artifacts/<profile>/collect/ (labels), artifacts/<profile>/encode_cache/ (frozen tokens).
 Writes: artifacts/<profile>/train_wm/{pretrain,<variant>}/{model.pt, checkpoint.pt, history.json},
         artifacts/<profile>/train_wm/diagnostic.json (social_wm; docs/artifacts.md),
@@ -20,6 +21,7 @@ from socialwm.report.wm import write_report  # noqa: E402
 from socialwm.wm.data import open_split  # noqa: E402
 from socialwm.wm.diagnostic import run_diagnostic  # noqa: E402
 from socialwm.wm.model import load_world_model  # noqa: E402
+from socialwm.wm.pedestrians import pedestrian_diagnostic  # noqa: E402
 from socialwm.wm.train import train_world_models  # noqa: E402
 
 with pipeline.stage("train_wm") as run:
@@ -43,6 +45,14 @@ with pipeline.stage("train_wm") as run:
                      diagnostics[variant]["auroc"]["all"], diagnostics[variant]["imagined"]["auroc_all_steps"],
                      diagnostics[variant]["prediction_mse"]["ratio_one_step"])
     main = "social_wm" if "social_wm" in diagnostics else cfg.variants[0]
+    if cfg.diag_pedestrian_epochs > 0:
+        model = load_world_model(run.out_dir / main / "model.pt", map_location=device)
+        diagnostics[main]["pedestrians"] = pedestrian_diagnostic(
+            model, open_split(collect_dir, cache_dir, "train", with_humans=True), val_shards,
+            run.params["sim"].camera.hfov_deg, cfg.diag_pedestrian_epochs, cfg.diag_pedestrian_frames, device=device)
+        io.write_json(run.out_dir / main / "diagnostic.json", diagnostics[main])
+        run.log.info("%s: pedestrian probe AUROC (within %.1f m) %s", main, diagnostics[main]["pedestrians"]["near_m"],
+                     {g: v["auroc_near"] for g, v in diagnostics[main]["pedestrians"]["groups"].items()})
     summary = {**diagnostics[main], "variant": main,
                "variants": {v: {"auroc": d["auroc"], "imagined_auroc": d["imagined"]["auroc_all_steps"]}
                             for v, d in diagnostics.items()}}

@@ -31,6 +31,9 @@ def test_chain_writes_the_contracted_artifacts(chain):
     assert set(diag["auroc"]) == {"all", "easy", "hard"}
     assert (a / "train_wm" / "social_wm" / "model.pt").exists() and (a / "train_wm" / "latent_wm" / "model.pt").exists()
     assert "figures/wm_roc.png" in (r / "wm.md").read_text()
+    ped = diag["pedestrians"]                                     # the pedestrian probe (socialwm.wm.pedestrians)
+    assert set(ped["groups"]) == {"in_view", "beside", "behind"} and ped["train_frames"] > 0 and ped["val_frames"] > 0
+    assert "What the latents hold of pedestrians" in (r / "wm.md").read_text()
     cvae = json.loads((a / "train_cvae" / "summary.json").read_text())
     assert {"recon_l1_physical", "diversity_pairwise_l2", "best_of_k_l1", "min_ade_m", "k", "val_l1"} <= set(cvae)
     assert (a / "train_cvae" / "model.pt").exists() and "figures/cvae_samples.png" in (r / "cvae.md").read_text()

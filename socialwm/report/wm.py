@@ -98,6 +98,28 @@ def _action_use_lines(p: dict) -> list[str]:
             "their imagined latents alone, docs/metrics.md).", ""]
 
 
+_GROUP_NAMES = {"in_view": "in view", "beside": "beside", "behind": "behind"}
+
+
+def _pedestrian_lines(main: str, ped: dict | None) -> list[str]:
+    """The pedestrian probe's section (socialwm.wm.pedestrians), or nothing when it did not run."""
+    if not ped:
+        return []
+    rows = [[_GROUP_NAMES.get(g, g), ", ".join(f"{b:+.0f}" for b in v["sectors_deg"]), _f(v["near_rate"]),
+             _f(v["auroc_near"]), _f(v["mae_near_m"], 2)] for g, v in ped["groups"].items()]
+    return [f"## What the latents hold of pedestrians (`{main}`, a probe; no planner reads it)", "",
+            f"A probe on the planner's latents of the last {ped['history']} frames and the actions between them "
+            f"regresses, per {360 // ped['sectors']}-degree bearing sector around the robot (0 = ahead, + = left), "
+            f"the distance to the nearest pedestrian (clipped at {ped['max_m']} m; the simulator's positions are "
+            f"its labels); fit on {ped['train_frames']} train-split frames ({ped['epochs']} epochs), scored on "
+            f"{ped['val_frames']} val-split frames. AUROC: a pedestrian within {ped['near_m']} m against minus the "
+            "predicted distance, per sector, averaged over the row's sectors; MAE where one is within 1.5 m. "
+            "The camera sees only the sectors in view: beside and behind can only come from the history "
+            "(socialwm/wm/pedestrians.py).", "",
+            md_table(["sectors", "centres [deg]", f"share with a pedestrian within {ped['near_m']} m",
+                      "AUROC", "MAE [m]"], rows), ""]
+
+
 def write_report(report_dir, profile: str, histories: dict, diagnostics: dict, arrays: dict, settings: dict) -> Path:
     """diagnostics / arrays: {variant: run_diagnostic output}; settings: model / data facts for the notes."""
     report_dir = Path(report_dir)
@@ -150,6 +172,7 @@ def write_report(report_dir, profile: str, histories: dict, diagnostics: dict, a
         *_action_use_lines(p),
         f"![ROC curves]({Path('figures') / roc})", "", f"![residual histograms]({Path('figures') / hist})", "",
         "## Variants (realizable-action ablation, transition level)", "", variants, "",
+        *_pedestrian_lines(main, d.get("pedestrians")),
         "## Training", "", f"![loss curves]({Path('figures') / curves})", "",
         md_table(["", "value"], [[k, v] for k, v in settings.items()]), "",
         "## How our setting differs from the paper's", "",

@@ -71,7 +71,9 @@ class TrainWMConfig(TrainingConfig):
     given (docs/method.md).
     sigreg_projections: fresh random directions per step; sigreg_knots on [0, sigreg_t_max].
     diag_*: the residual diagnostic (diag_bootstrap: resamples over episodes of its AUROC interval,
-    0 = no interval). max_train_minutes applies per phase (pretrain, each variant).
+    0 = no interval); diag_pedestrian_*: the pedestrian probe on the planner's latents
+    (socialwm.wm.pedestrians; epochs 0 = not run; at most diag_pedestrian_frames train frames, 0 = all).
+    max_train_minutes applies per phase (pretrain, each variant).
     device 'auto' = CUDA when present (bf16 autocast there).
     """
 
@@ -96,6 +98,8 @@ class TrainWMConfig(TrainingConfig):
     diag_max_episodes: int = field(default=0, metadata={"min": 0})  # 0 = every held-out episode
     diag_conflict_radius_m: float = field(default=1.5, metadata={"min": 0.1, "max": 20.0})
     diag_bootstrap: int = field(default=500, metadata={"min": 0, "max": 100000})
+    diag_pedestrian_epochs: int = field(default=4, metadata={"min": 0, "max": 1000})
+    diag_pedestrian_frames: int = field(default=60000, metadata={"min": 0})
 
     def __post_init__(self):
         check_bounds(self)
