@@ -300,8 +300,8 @@ class Recovery:
                 rs.dist = [detour.distance(xy)]
         if cfg.backoff_steps > 0:
             rs.mode, rs.mode_until = BACKOFF, step + 1 + cfg.backoff_steps
-            if cfg.yield_move == "turn_and_walk" and active is not None:
-                rs.yield_xy = yield_targets(active, xy, cfg.block_ahead_m, cfg.yield_distance_m,
-                                            self.robot_cfg.radius_m + 0.1)
+            if cfg.yield_move == "turn_and_walk":                    # no field: nowhere to yield to, it stands
+                rs.yield_xy = [] if active is None else yield_targets(
+                    active, xy, cfg.block_ahead_m, cfg.yield_distance_m, self.robot_cfg.radius_m + 0.1)
         elif cfg.hold_steps > 0:
             rs.mode, rs.mode_until = HOLD, step + 1 + cfg.hold_steps
