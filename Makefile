@@ -50,7 +50,7 @@ ABL_SRC   := stages/08_ablations.py socialwm/ablations.py socialwm/report/ablati
 
 # the registries' names (socialwm/eval/goals.py, socialwm/ablations.py), kept equal by tests/test_pipeline.py
 GOALS     := final_image image_subgoal final_position position_subgoal
-ABLATIONS := goals planners realizable_id latent admission
+ABLATIONS := goals planners realizable_id latent admission yield
 
 .PHONY: all test test-unit test-chain bench clean distclean venv help stamps collect encode_cache train_wm \
         train_cvae train_rl eval_position eval_image eval ablations ablation report bench-planner FORCE

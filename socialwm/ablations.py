@@ -13,6 +13,9 @@
   c_safe < tau and the fallback swapped one at a time on ``final_position`` (home): tau at each
   calibration rule on the same validation chunks, every candidate admitted, the other fallback. What
   the safety evaluation costs in time (steps per geodesic metre) against what it buys in collisions.
+- ``yield`` (ours, no paper table; not in the default ``ablations.run``): Social-WM+ with each yield move
+  (``eval.recovery.yield_move``: the fixed back-off primitives, turn and walk) on ``final_position`` (home),
+  each row with its paired differences in SR, H-Coll and PSC against the params row on the same episodes.
 
 Layout (docs/artifacts.md):
     artifacts/<p>/ablations/<name>.json        {row name as the paper writes it: metrics}
@@ -40,6 +43,9 @@ if TYPE_CHECKING:
     from socialwm.latent.config import LatentAblationConfig
 CLOSED_LOOP = ("planners", "realizable_id")
 ADMISSION_GOAL = "final_position"     # position goals: the setting where the planner reaches its goals
+YIELD_METHOD = "social_wm_plus"
+YIELD_LABELS = {"primitives": "back-off primitives", "turn_and_walk": "turn and walk"}
+TURN_AND_WALK_BACKOFF_STEPS = 12      # turning a quarter turn (about 5 steps) and walking 0.8 m (4) fit in it
 TAU_RULE_LABELS = {"blocked_recall": "blocked recall", "youden": "Youden's point", "free_quantile": "free quantile"}
 
 
@@ -243,6 +249,56 @@ def admission_rows(cfg: AblationsConfig, setup: EvalSetup, tau: dict, out_dir: P
     return rows, {"goal": ADMISSION_GOAL, "episodes": len(episodes), "settings": settings, "notes": notes}
 
 
+def yield_rows(cfg: AblationsConfig, setup: EvalSetup, tau: dict, out_dir: Path) -> tuple[dict, dict]:
+    """Social-WM+ with each yield move on the home `final_position` episodes; the params row is stage 06's run
+    (its logs reused), the other move's row backs off for at least TURN_AND_WALK_BACKOFF_STEPS when it turns and
+    walks. Each row carries `steps_per_m` and, but the params row, `paired` (SR, H-Coll, PSC: mean difference
+    to the params row over the episodes both played, with its 95% paired bootstrap interval)."""
+    import dataclasses
+
+    from socialwm.eval.episodes import eval_sim_config
+    from socialwm.eval.experiment import episodes_for, method_specs, thresholds
+    from socialwm.eval.runner import MethodSpec, evaluate
+    from socialwm.report.rl import paired_difference
+
+    ev, sim = setup.eval, setup.sim
+    base = method_specs(setup, [YIELD_METHOD], tau["tau"])[0]
+    own = ev.recovery.yield_move
+    specs = {f"{YIELD_LABELS[own]} (params)": (base, ev.recovery)}
+    for move in YIELD_LABELS:
+        if move == own:
+            continue
+        rec = dataclasses.replace(ev.recovery, yield_move=move)
+        if move == "turn_and_walk":
+            rec = dataclasses.replace(rec, backoff_steps=max(rec.backoff_steps, TURN_AND_WALK_BACKOFF_STEPS))
+        specs[YIELD_LABELS[move]] = (MethodSpec(f"{base.name}_yield_{move}", dict(base.kwargs, recovery_cfg=rec)), rec)
+    episodes = episodes_for(setup, "home", ADMISSION_GOAL)
+    episodes = episodes[:cfg.yield_episodes] if cfg.yield_episodes else episodes
+    reuse = [setup.artifacts / "eval" / ADMISSION_GOAL / YIELD_METHOD]
+    rows, first = {}, None
+    for row, (spec, rec) in specs.items():
+        run_dir = Path(out_dir) / "yield" / slug(row)
+        m = evaluate(spec, eval_sim_config(sim, "home"), episodes, ADMISSION_GOAL, run_dir, ev.subgoal_spacing_m,
+                     ev.workers, setup.planner.num_threads, ev.progress, thresholds(sim), reuse_from=reuse,
+                     batch_episodes=ev.batch_episodes)
+        rows[row] = dict(m, yield_move=rec.yield_move, backoff_steps=rec.backoff_steps,
+                         steps_per_m=steps_per_metre(run_dir))
+        if first is None:
+            first = run_dir
+        else:
+            rows[row]["paired"] = {name: paired_difference(run_dir, first, key)
+                                   for name, key in (("SR", "success"), ("H-Coll", "collision"), ("PSC", "psc"))}
+        setup.log.info("yield/%s: SR %.3f H-Coll %.3f PSC %.3f", row, m["SR"], m["H-Coll"], m["PSC"])
+    settings = {"method": YIELD_METHOD, "goal": ADMISSION_GOAL, "episodes": len(episodes),
+                "hold_steps": ev.recovery.hold_steps, "window_steps": ev.recovery.window_steps,
+                "yield_distance_m": ev.recovery.yield_distance_m}
+    notes = [f"The first {len(episodes)} of the fixed home test episodes, the same for every row; the params row is "
+             "stage 06's run (its logs are reused). Paired differences: the row minus the params row over the same "
+             "episodes, 95% bootstrap interval resampling the episodes together; steps per metre: median over "
+             "the successful episodes of steps / geodesic start-goal distance."]
+    return rows, {"goal": ADMISSION_GOAL, "episodes": len(episodes), "settings": settings, "notes": notes}
+
+
 def latent_rows(setup: EvalSetup, lat: LatentAblationConfig, out_dir: Path) -> tuple[dict, dict]:
     from socialwm.latent.ablation import run_latent_ablation
 
@@ -273,6 +329,8 @@ def run_ablation(name: str, cfg: AblationsConfig, setup: EvalSetup, tau: dict, o
         rows, meta = closed_loop_rows(name, cfg, setup, tau["tau"], out_dir, diffusion)
     elif name == "admission":
         rows, meta = admission_rows(cfg, setup, tau, out_dir)
+    elif name == "yield":
+        rows, meta = yield_rows(cfg, setup, tau, out_dir)
     else:
         rows, meta = latent_rows(setup, latent, out_dir)
     io.write_json(Path(out_dir) / f"{name}.json", rows)

@@ -12,8 +12,8 @@ from socialwm.schema import check_bounds
 
 METHODS = ("social_wm", "social_wm_plus", "astar", "orca", "ppo_pointnav", "falcon", "navthinker")
 RL_METHODS = ("ppo_pointnav", "falcon", "navthinker")   # trained by stage 05 (socialwm.rl)
-ABLATIONS = ("goals", "planners", "realizable_id", "latent", "admission")
-PAPER_ABLATIONS = ABLATIONS[:4]     # the paper's four; `admission` is ours (docs/method.md), run on demand
+ABLATIONS = ("goals", "planners", "realizable_id", "latent", "admission", "yield")
+PAPER_ABLATIONS = ABLATIONS[:4]     # the paper's four; `admission` and `yield` are ours (docs/method.md), on demand
 ADMISSION_METHODS = ("social_wm", "social_wm_plus")
 
 
@@ -105,7 +105,11 @@ class AblationsConfig:
 
     admission (not in the paper, not in the default `run`; `make ablation NAME=admission`): the admissibility
     rule of c_safe < tau and the fallback, swapped one at a time for `admission_method` on `final_position`
-    (home), the first `admission_episodes` of the main evaluation's episodes (0 = all `eval.episodes`)."""
+    (home), the first `admission_episodes` of the main evaluation's episodes (0 = all `eval.episodes`).
+
+    yield (ours, on demand; `make ablation NAME=yield`): Social-WM+ with each `eval.recovery.yield_move` on
+    `final_position` (home), the first `yield_episodes` of the main evaluation's episodes (0 = all), with the
+    paired differences of each row against the params row on the same episodes."""
 
     run: list[str] = field(default_factory=lambda: list(PAPER_ABLATIONS))
     goal: str = field(default="image_subgoal", metadata={"choices": list(GOALS)})
@@ -113,6 +117,7 @@ class AblationsConfig:
     cem: CEMConfig = field(default_factory=CEMConfig)
     admission_method: str = field(default="social_wm", metadata={"choices": list(ADMISSION_METHODS)})
     admission_episodes: int = field(default=0, metadata={"min": 0})
+    yield_episodes: int = field(default=0, metadata={"min": 0})
 
     def __post_init__(self):
         check_bounds(self)

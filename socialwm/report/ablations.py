@@ -1,6 +1,6 @@
 """reports/<profile>/ablations.md: stage 08's four ablation tables (paper Tables "goal settings",
-"planners", "realizable-action learning", "latent representation") and ours (admission), drawn by the same table code as
-the README (`socialwm.report.readme`): ours with 95% intervals, the paper's numbers right of `‖`.
+"planners", "realizable-action learning", "latent representation") and ours (admission, yield), drawn by the
+same table code as the README (`socialwm.report.readme`): ours with 95% intervals, the paper's numbers right of `‖`.
 """
 from __future__ import annotations
 
@@ -15,6 +15,7 @@ from socialwm.report.readme import (
     planners_table,
     read_optional,
     realizable_table,
+    yield_table,
 )
 
 
@@ -31,7 +32,8 @@ def write_ablations_report(report_dir, artifacts_root, differences: list[str]) -
              "## Realizable-action learning (paper Table \"realizable-action learning\")", "",
              *realizable_table(root, abl["realizable_id"], diagnostic),
              "## Latent representation (paper Table \"latent representation\")", "", *latent_table(root, abl["latent"]),
-             "## Admissibility rule and fallback (ours, no paper table)", "", *admission_table(root, abl["admission"])]
+             "## Admissibility rule and fallback (ours, no paper table)", "", *admission_table(root, abl["admission"]),
+             "## How Social-WM+ yields (ours, no paper table)", "", *yield_table(root, abl["yield"])]
     if differences:
         lines += ["## How this setting differs from the paper's", ""] + [f"- {d}" for d in differences] + [""]
     path = Path(report_dir) / "ablations.md"

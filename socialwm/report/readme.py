@@ -266,6 +266,34 @@ def admission_table(root: Path, abl: dict | None) -> list[str]:
     return lines + _meta_notes(abl["meta"])
 
 
+def _paired_cell(m: dict, key: str, scale: float = 100.0) -> str:
+    pd_ = (m.get("paired") or {}).get(key)
+    if not pd_:
+        return "-"
+    lo, hi = pd_["ci95"]
+    return f"{scale * pd_['diff']:+.1f} [{scale * lo:+.1f}, {scale * hi:+.1f}]"
+
+
+def yield_table(root: Path, abl: dict | None) -> list[str]:
+    """Ours, no paper counterpart: Social-WM+ with each yield move, paired against the params row."""
+    if abl is None:
+        return [f"**not run** (not in the default `ablations.run`): `make ablation NAME=yield "
+                f"PROFILE={root.name}` fills this table.", ""]
+    rows = []
+    for name, m in abl["rows"].items():
+        spm = "-" if m.get("steps_per_m") is None else f"{m['steps_per_m']:.1f}"
+        rows.append([name, m.get("backoff_steps", "-"), m["episodes"],
+                     *(rate_cell(m, k) for k in ("SR", "H-Coll", "timeout", "PSC")), spm,
+                     *(_paired_cell(m, k) for k in ("SR", "H-Coll", "PSC"))])
+    lines = [f"Social-WM+ on the fixed home test episodes ({_meta_line(abl['meta'])}): how it yields when the "
+             "no-progress detector fires, the fixed back-off primitives against turning toward a free map point "
+             "beside or behind the blocked way and walking to it (docs/method.md, \"Social-WM+\"). Not in the "
+             "paper.", ""]
+    lines += [md_table(["yield move", "backoff steps", "episodes", "SR %", "H-Coll %", "timeout %", "PSC %",
+                        "steps / m", "paired: SR points", "paired: H-Coll points", "paired: PSC points"], rows), ""]
+    return lines + _meta_notes(abl["meta"])
+
+
 def realizable_table(root: Path, abl: dict | None, diagnostic: dict) -> list[str]:
     pn = paper_numbers()["realizable_id"]
     rows = []
