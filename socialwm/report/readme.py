@@ -242,17 +242,25 @@ def planners_table(root: Path, abl: dict | None) -> list[str]:
     return lines + (_meta_notes(abl["meta"]) if abl else [])
 
 
+def _on_demand_not_run(root: Path, name: str) -> list[str]:
+    return [f"**not run** (not in the default `ablations.run`): `make ablation NAME={name} "
+            f"PROFILE={root.name}` fills this table.", ""]
+
+
+def _steps_per_m_cell(m: dict) -> str:
+    return "-" if m.get("steps_per_m") is None else f"{m['steps_per_m']:.1f}"
+
+
 def admission_table(root: Path, abl: dict | None) -> list[str]:
     """Ours, no paper counterpart: the admissibility rule and the fallback swapped one at a time."""
     if abl is None:
-        return [f"**not run** (not in the default `ablations.run`): `make ablation NAME=admission "
-                f"PROFILE={root.name}` fills this table.", ""]
+        return _on_demand_not_run(root, "admission")
     rows = []
     for name, m in abl["rows"].items():
         tau = "-" if m.get("tau") is None else f"{m['tau']:.3f}"
         rej = "-" if m.get("reject_free") is None else \
             f"{100 * m['reject_free']:.0f} / {100 * (m.get('reject_blocked') or 0):.0f}"
-        spm = "-" if m.get("steps_per_m") is None else f"{m['steps_per_m']:.1f}"
+        spm = _steps_per_m_cell(m)
         fallback = FALLBACK_LABELS.get(m.get("fallback"), "-")
         rows.append([name, tau, rej, fallback, m["episodes"],
                      *(rate_cell(m, k) for k in ("SR", "H-Coll", "timeout", "PSC")), spm,
@@ -277,13 +285,11 @@ def _paired_cell(m: dict, key: str, scale: float = 100.0) -> str:
 def yield_table(root: Path, abl: dict | None) -> list[str]:
     """Ours, no paper counterpart: Social-WM+ with each yield move, paired against the params row."""
     if abl is None:
-        return [f"**not run** (not in the default `ablations.run`): `make ablation NAME=yield "
-                f"PROFILE={root.name}` fills this table.", ""]
+        return _on_demand_not_run(root, "yield")
     rows = []
     for name, m in abl["rows"].items():
-        spm = "-" if m.get("steps_per_m") is None else f"{m['steps_per_m']:.1f}"
         rows.append([name, m.get("backoff_steps", "-"), m["episodes"],
-                     *(rate_cell(m, k) for k in ("SR", "H-Coll", "timeout", "PSC")), spm,
+                     *(rate_cell(m, k) for k in ("SR", "H-Coll", "timeout", "PSC")), _steps_per_m_cell(m),
                      *(_paired_cell(m, k) for k in ("SR", "H-Coll", "PSC"))])
     lines = [f"Social-WM+ on the fixed home test episodes ({_meta_line(abl['meta'])}): how it yields when the "
              "no-progress detector fires, the fixed back-off primitives against turning toward a free map point "
