@@ -33,6 +33,8 @@ def test_chain_writes_the_contracted_artifacts(chain):
     assert "figures/wm_roc.png" in (r / "wm.md").read_text()
     ped = diag["pedestrians"]                                     # the pedestrian probe (socialwm.wm.pedestrians)
     assert set(ped["groups"]) == {"in_view", "beside", "behind"} and ped["train_frames"] > 0 and ped["val_frames"] > 0
+    other = json.loads((a / "train_wm" / "latent_wm" / "diagnostic.json").read_text())["pedestrians"]
+    assert other["train_frames"] == ped["train_frames"] and other["val_frames"] == ped["val_frames"]   # same frames
     assert "What the latents hold of pedestrians" in (r / "wm.md").read_text()
     cvae = json.loads((a / "train_cvae" / "summary.json").read_text())
     assert {"recon_l1_physical", "diversity_pairwise_l2", "best_of_k_l1", "min_ade_m", "k", "val_l1"} <= set(cvae)

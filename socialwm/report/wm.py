@@ -101,6 +101,12 @@ def _action_use_lines(p: dict) -> list[str]:
 _GROUP_NAMES = {"in_view": "in view", "beside": "beside", "behind": "behind"}
 
 
+def _pedestrian_cell(ped: dict | None) -> str:
+    if not ped:
+        return "-"
+    return " / ".join(_f(ped["groups"][g]["auroc_near"]) for g in _GROUP_NAMES if g in ped["groups"])
+
+
 def _pedestrian_lines(main: str, ped: dict | None) -> list[str]:
     """The pedestrian probe's section (socialwm.wm.pedestrians), or nothing when it did not run."""
     if not ped:
@@ -141,12 +147,13 @@ def write_report(report_dir, profile: str, histories: dict, diagnostics: dict, a
     p = d["prediction_mse"]
     variants = md_table(
         ["variant", "AUROC all", "AUROC easy", "AUROC hard", "ID MAE free", "imagined AUROC (all H steps)",
-         "imagined AUROC (step 1)", "1-step MSE / copy-last", "H-step MSE / copy-last", "action use (H steps)"],
+         "imagined AUROC (step 1)", "1-step MSE / copy-last", "H-step MSE / copy-last", "action use (H steps)",
+         "pedestrian probe AUROC in view / beside / behind"],
         [[v, _f(x["auroc"]["all"]), _f(x["auroc"]["easy"]), _f(x["auroc"]["hard"]), _f(x["id_mae_free"]),
           _f(x["imagined"]["auroc_all_steps"]), _f(x["imagined"]["auroc_first_step"]),
           f"{x['prediction_mse']['one_step']:.4f} / {x['prediction_mse']['copy_last_one_step']:.4f}",
           f"{x['prediction_mse']['h_step']:.4f} / {x['prediction_mse']['copy_last_h_step']:.4f}",
-          _f(x["prediction_mse"].get("action_use_h_step"))]
+          _f(x["prediction_mse"].get("action_use_h_step")), _pedestrian_cell(x.get("pedestrians"))]
          for v, x in diagnostics.items()])
     text = [
         f"# Latent world model and the realizable-action residual (profile `{profile}`)", "",
