@@ -36,25 +36,23 @@ with pipeline.stage("train_wm") as run:
     val_shards = open_split(collect_dir, cache_dir, "val", with_humans=True)
     device = resolve_device(cfg.device)
     diagnostics, arrays = {}, {}
+    # the pedestrian probe: each variant's latents, the same probe and frames
+    train_shards = open_split(collect_dir, cache_dir, "train", with_humans=True) if cfg.diag_pedestrian_epochs else None
     for variant in cfg.variants:
         model = load_world_model(run.out_dir / variant / "model.pt", map_location=device)
         diagnostics[variant], arrays[variant] = run_diagnostic(model, val_shards, cfg.diag_conflict_radius_m,
                                                                cfg.diag_max_episodes, device, n_boot=cfg.diag_bootstrap)
-        io.write_json(run.out_dir / variant / "diagnostic.json", diagnostics[variant])
         run.log.info("%s: AUROC all %s, imagined %s, 1-step MSE ratio %s", variant,
                      diagnostics[variant]["auroc"]["all"], diagnostics[variant]["imagined"]["auroc_all_steps"],
                      diagnostics[variant]["prediction_mse"]["ratio_one_step"])
-    main = "social_wm" if "social_wm" in diagnostics else cfg.variants[0]
-    if cfg.diag_pedestrian_epochs > 0:                           # each variant's latents, the same probe and frames
-        train_shards = open_split(collect_dir, cache_dir, "train", with_humans=True)
-        for variant in cfg.variants:
-            model = load_world_model(run.out_dir / variant / "model.pt", map_location=device)
+        if train_shards is not None:
             ped = diagnostics[variant]["pedestrians"] = pedestrian_diagnostic(
                 model, train_shards, val_shards, run.params["sim"].camera.hfov_deg, cfg.diag_pedestrian_epochs,
                 cfg.diag_pedestrian_frames, device=device)
-            io.write_json(run.out_dir / variant / "diagnostic.json", diagnostics[variant])
             run.log.info("%s: pedestrian probe AUROC (within %.1f m) %s", variant, ped["near_m"],
                          {g: v["auroc_near"] for g, v in ped["groups"].items()})
+        io.write_json(run.out_dir / variant / "diagnostic.json", diagnostics[variant])
+    main = "social_wm" if "social_wm" in diagnostics else cfg.variants[0]
     summary = {**diagnostics[main], "variant": main,
                "variants": {v: {"auroc": d["auroc"], "imagined_auroc": d["imagined"]["auroc_all_steps"]}
                             for v, d in diagnostics.items()}}
