@@ -431,16 +431,20 @@ profiles:
     # geodesic: our floorplans put walls between start and goal, where the paper's straight-line cost
     # stalls the 1 m chunks in a dead end (final_position: 36% timeouts with euclidean)
     # tau: the highest threshold that rejects 90% of the blocked validation chunks (Youden's point rejects 79%)
+    # rollout on OpenVINO: the planning step 12.5 ms against eager's 18.5 (same candidates, latents within 3e-7)
     planner: {proposal_temperature: 2.0, safety_metric: xy_whitened, position_distance: geodesic,
-              tau_rule: blocked_recall, tau_blocked_recall: 0.9}
+              tau_rule: blocked_recall, tau_blocked_recall: 0.9, rollout_runtime: openvino}
     # image goals on all 100 home test episodes
     # 16 episodes per worker in lockstep: 1.7x the per-episode runner's episode-steps/s at this model size
     # (8: 1.6x; the encoder and the world model are compute-bound on a CPU core, docs/benchmarks.md)
     # image-goal diagnostics: the cost landscape around the goal and 3 route nodes of 5 test routes on a
     # 0.2 m grid, the three-way candidate ranking at 100 logged planning steps per image goal, and the fixed
     # chunks at 100 on-route states (~20 s)
+    # Social-WM+ yields by turning and walking to a free point beside or behind the blocked way: the fixed yield
+    # primitives are never admissible on this world model (make ablation NAME=yield; docs/method.md, "Social-WM+")
     eval: {transfer_episodes: 50, image_episodes: 0, batch_episodes: 16, diag_landscape_episodes: 5,
-           diag_landscape_nodes: 3, diag_step_m: 0.2, diag_states: 100, diag_route_states: 100}
+           diag_landscape_nodes: 3, diag_step_m: 0.2, diag_states: 100, diag_route_states: 100,
+           recovery: {yield_move: turn_and_walk, backoff_steps: 12}}
     # 10 episodes per closed-loop ablation row (the first 10 of the image goals'); CEM at 16 / 2 / 4 is ~3x the
     # CVAE's planning cost here (LeWM's 300 / 30 / 30 would take ~1 min per step on 2 cores)
     ablations: {episodes: 10, cem: {samples: 16, iterations: 2, elites: 4}}
