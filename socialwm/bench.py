@@ -250,14 +250,21 @@ def encoder_runtimes_section(rows: list[dict]) -> list[str]:
                       for r in rows]), ""]
 
 
+RUNTIME_NAMES = {"torch": "torch eager", "openvino": "OpenVINO"}
+
+
 def planner_variants(params, artifacts_root: Path) -> dict[str, dict]:
-    """The proposers to time, as the paper's planners table names them: CVAE always (and, when the params'
-    planner runs its rollout on torch, the CVAE with the rollout on OpenVINO: `planner.rollout_runtime`);
-    MPC (CEM with the `ablations.cem` settings); Diffusion Policy once stage 08 has trained it. A variant's
+    """The proposers to time, as the paper's planners table names them: CVAE always, with the params'
+    `planner.rollout_runtime`, and beside it the CVAE on the other runtime (`CVAE, rollout on OpenVINO` when
+    the params' is torch and OpenVINO is installed, `CVAE, rollout on torch eager` when it is openvino); MPC
+    (CEM with the `ablations.cem` settings); Diffusion Policy once stage 08 has trained it. A variant's
     `planner` entry changes the params' planner section."""
     variants = {"CVAE": {}}
-    if params["planner"].rollout_runtime == "torch" and importlib.util.find_spec("openvino") is not None:
+    runtime = params["planner"].rollout_runtime
+    if runtime == "torch" and importlib.util.find_spec("openvino") is not None:
         variants["CVAE, rollout on OpenVINO"] = dict(planner=dict(rollout_runtime="openvino"))
+    elif runtime == "openvino":
+        variants["CVAE, rollout on torch eager"] = dict(planner=dict(rollout_runtime="torch"))
     variants["MPC"] = dict(proposer="cem", cem_cfg=params["ablations"].cem)
     diffusion = artifacts_root / "ablations" / "diffusion" / "model.pt"
     if diffusion.is_file():
@@ -324,17 +331,20 @@ def bench_planner(params, artifacts_root: Path, steps: int, repeats: int) -> dic
     torch.set_num_threads(1)
     paper = paper_numbers()["efficiency"]
     return {"rows": rows, "goal_ms": PAPER_PLANNING_MS, "paper_ms": paper["latency_ms"],
-            "paper_device": paper["device"]}
+            "paper_device": paper["device"], "rollout_runtime": params["planner"].rollout_runtime}
 
 
 def planner_section(planner: dict) -> list[str]:
     r0 = planner["rows"][0]
     paper = planner.get("paper_ms", {"CVAE": planner["goal_ms"]})
     device = planner.get("paper_device", "A5000 GPU")
+    runtime = planner.get("rollout_runtime", "torch")
     return [f"## Social-WM planning step (K={r0['candidates']}, H={r0['horizon']}, encoding included)", "",
             "Closed loop on the first fixed test episodes, `final_position`, timing `policy.act` "
             f"(median of {r0['runs']} runs of {r0['steps']} steps; the p95 pools every step). "
-            f"The goal for CVAE is the paper's {planner['goal_ms']} ms; the paper's column is on {device}.", "",
+            f"The goal for CVAE is the paper's {planner['goal_ms']} ms; the paper's column is on {device}. "
+            f"The world-model rollout runs on {RUNTIME_NAMES.get(runtime, runtime)} (`planner.rollout_runtime`) "
+            "unless a row names another runtime.", "",
             md_table(["planner", "torch threads", "median [ms]", "p95 [ms]", "of which encoding [ms]", "paper [ms]"],
                      [[r.get("planner", "CVAE"), r["threads"], f"{r['median_ms']:.1f}", f"{r['p95_ms']:.1f}",
                        f"{r['encode_ms']:.1f}", paper.get(r.get("planner", "CVAE"), "-")]

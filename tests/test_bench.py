@@ -1,0 +1,37 @@
+"""make bench's planner rows: the CVAE on the params' rollout runtime, and beside it on the other one."""
+import dataclasses
+import importlib.util
+
+import pytest
+
+from socialwm.bench import planner_section, planner_variants
+from socialwm.config import load_params
+
+
+@pytest.fixture(scope="module")
+def params():
+    return load_params("params.yaml", "test")
+
+
+def _with_runtime(params, runtime):
+    return dict(params, planner=dataclasses.replace(params["planner"], rollout_runtime=runtime))
+
+
+@pytest.mark.skipif(importlib.util.find_spec("openvino") is None, reason="openvino not installed")
+def test_planner_variants_time_the_cvae_on_both_rollout_runtimes(params, tmp_path):
+    on_torch = planner_variants(_with_runtime(params, "torch"), tmp_path)
+    assert list(on_torch)[:2] == ["CVAE", "CVAE, rollout on OpenVINO"]
+    assert on_torch["CVAE, rollout on OpenVINO"]["planner"] == {"rollout_runtime": "openvino"}
+    on_ov = planner_variants(_with_runtime(params, "openvino"), tmp_path)
+    assert list(on_ov)[:2] == ["CVAE", "CVAE, rollout on torch eager"]
+    assert on_ov["CVAE, rollout on torch eager"]["planner"] == {"rollout_runtime": "torch"}
+    assert "MPC" in on_ov and "Diffusion Policy" not in on_ov          # no stage 08 model under tmp_path
+
+
+def test_planner_section_names_the_rows_rollout_runtime():
+    row = dict(planner="CVAE", threads=1, median_ms=10.0, p95_ms=12.0, encode_ms=3.0, runs=1, steps=5,
+               candidates=8, horizon=4)
+    bench = {"rows": [row], "goal_ms": 51, "paper_ms": {"CVAE": 51}, "paper_device": "A5000"}
+    text = "\n".join(planner_section(dict(bench, rollout_runtime="openvino")))
+    assert "rollout runs on OpenVINO" in text and "| CVAE | 1 | 10.0 | 12.0 | 3.0 | 51 |" in text
+    assert "rollout runs on torch eager" in "\n".join(planner_section(bench))      # older bench.json: torch
