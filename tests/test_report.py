@@ -91,6 +91,8 @@ def expected_rate(metrics: dict, key: str) -> str:
 def readme(tree, tmp_path_factory):
     art, rep = tree
     out = fresh_reports(rep, tmp_path_factory.mktemp("report") / "reports")
+    (out / "videos").mkdir()
+    (out / "videos" / "social_wm_an-earlier-report.gif").write_bytes(b"GIF89a")   # must not survive the build
     return build(art, out, FAST), out
 
 
@@ -186,7 +188,7 @@ def test_the_figures_and_videos_are_written_and_linked(readme):
     text, out = readme
     for name in ("report_closed_loop.png", "report_latency.png", "report_collisions.png"):
         assert (out / "figures" / name).stat().st_size > 0 and f"figures/{name}" in text
-    gifs = list((out / "videos").glob("*.gif"))
+    gifs = list((out / "videos").glob("*.gif"))          # an earlier report's GIF is gone
     assert len(gifs) == 1 and f"videos/{gifs[0].name}" in text
     assert "(collect.md)" in text and "(wm.md)" in text
 

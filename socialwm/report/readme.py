@@ -598,12 +598,23 @@ def timeout_section(root: Path, methods: tuple[str, ...], transfer: bool) -> lis
 def episode_videos(eval_dirs: dict[str, Path], methods: tuple[str, ...], eid: str, fail_id: str | None, sim_cfg,
                    cfg: ReportConfig, vid_dir: Path, written: list[str]) -> list[dict]:
     """Up to cfg.videos GIFs: the comparison episode by Social-WM and by A*, the failure case, then the
-    other methods on the comparison episode. Returns their facts."""
+    other methods on the comparison episode. Returns their facts. GIFs of an earlier report in vid_dir that
+    this one does not write are removed, so that the folder holds only what the README links."""
+    videos = []
+    if cfg.videos:
+        videos = _write_videos(eval_dirs, methods, eid, fail_id, sim_cfg, cfg, vid_dir, written)
+    keep = {v["file"] for v in videos}
+    for old in sorted(Path(vid_dir).glob("*.gif")):
+        if old.name not in keep:
+            old.unlink()
+    return videos
+
+
+def _write_videos(eval_dirs, methods, eid, fail_id, sim_cfg, cfg: ReportConfig, vid_dir: Path,
+                  written: list[str]) -> list[dict]:
     from socialwm.report import qualitative as q
 
     videos = []
-    if not cfg.videos:
-        return videos
     plan = [("social_wm", eid)] + [("astar", eid)] * ("astar" in methods) + [("social_wm", fail_id)] * bool(fail_id)
     plan += [(m, eid) for m in methods if (m, eid) not in plan]
     for method, e in plan[:cfg.videos]:
