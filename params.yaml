@@ -431,7 +431,7 @@ profiles:
     # geodesic: our floorplans put walls between start and goal, where the paper's straight-line cost
     # stalls the 1 m chunks in a dead end (final_position: 36% timeouts with euclidean)
     # tau: the highest threshold that rejects 90% of the blocked validation chunks (Youden's point rejects 79%)
-    # rollout on OpenVINO: the planning step 12.5 ms against eager's 18.5 (same candidates, latents within 3e-7)
+    # rollout on OpenVINO: a 1.4-1.5x faster planning step than eager, the same candidates (docs/benchmarks.md)
     planner: {proposal_temperature: 2.0, safety_metric: xy_whitened, position_distance: geodesic,
               tau_rule: blocked_recall, tau_blocked_recall: 0.9, rollout_runtime: openvino}
     # image goals on all 100 home test episodes
