@@ -49,12 +49,18 @@ def sector_distances(robot: np.ndarray, humans: np.ndarray) -> np.ndarray:
     return out
 
 
+def sector_centre_deg(j: int) -> float:
+    """Sector j's centre bearing in (-180, 180] degrees (+ = left)."""
+    c = j * SECTOR_DEG
+    return c - 360.0 if c > 180.0 else c
+
+
 def sector_groups(hfov_deg: float) -> dict[str, list[int]]:
     """The sector ids of each group by their centre's absolute bearing: in view (<= hfov_deg / 2), beside
     (<= BESIDE_DEG), behind."""
     groups = {"in_view": [], "beside": [], "behind": []}
     for j in range(SECTORS):
-        b = abs((j * SECTOR_DEG + 180.0) % 360.0 - 180.0)
+        b = abs(sector_centre_deg(j))
         groups["in_view" if b <= hfov_deg / 2 else "beside" if b <= BESIDE_DEG else "behind"].append(j)
     return groups
 
@@ -120,7 +126,7 @@ def fit_probe(train: dict, val: dict, hfov_deg: float, epochs: int, seed: int = 
         near, close = yt < NEAR_M, yt < MAE_BELOW_M
         per_sector = [auroc(-pred[:, j], y[:, j] < NEAR_M) for j in cols]     # None where a class is empty
         scored = [v for v in per_sector if v is not None]
-        groups[name] = {"sectors_deg": [round(j * SECTOR_DEG - 360.0 * (j * SECTOR_DEG > 180.0), 1) for j in cols],
+        groups[name] = {"sectors_deg": [round(sector_centre_deg(j), 1) for j in cols],
                         "near_rate": float(near.mean()) if len(yt) else None,
                         "auroc_near": float(np.mean(scored)) if scored else None,
                         "auroc_near_per_sector": per_sector,
