@@ -204,6 +204,7 @@ class TrainEnv:
         self.cfg, self.n, self.scenes = cfg, n, scenes
         self.need_privileged = need_privileged
         self.table = action_table(sim_cfg.robot)
+        self._commands = [tuple(row) for row in self.table.tolist()]      # the table's rows as float tuples
         self.sensor = DepthSensor(cfg, sim_cfg.camera.hfov_deg, sim_cfg.humans.radius_m)
         self.cores = [SocialNavCore(sim_cfg, mode="eval") for _ in range(n)]
         self.rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(n)]
@@ -259,7 +260,7 @@ class TrainEnv:
         for i, a in enumerate(actions):
             core = cores[i]
             geo0 = core.geodesic
-            info, _, term, trunc = core.step(self.table[a])
+            info, _, term, trunc = core.step(self._commands[a])
             pose = info["robot_pose"]
             events.append(dict(geo_prev=geo0, geo_new=core.geodesic, success=bool(info["success"]),
                                collision=bool(info["collision"]), wall_contact=bool(info["wall_contact"]),

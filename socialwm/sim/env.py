@@ -84,13 +84,16 @@ ACTION_FIELDS = ("fwd_m", "lat_m", "yaw_rad")
 def check_action(action) -> tuple[float, float, float]:
     """(fwd_m, lat_m, yaw_rad) as Python floats; ValueError naming the field when the action is
     not 3 finite numbers."""
-    try:
-        arr = np.asarray(action, np.float64)
-    except (TypeError, ValueError) as err:
-        raise ValueError(f"action: expected 3 numbers {ACTION_FIELDS}, got {action!r} ({err})") from None
-    if arr.size != 3:
-        raise ValueError(f"action: expected 3 numbers {ACTION_FIELDS}, got shape {arr.shape}")
-    values = arr.reshape(3).tolist()
+    if type(action) is tuple and len(action) == 3 and all(type(v) is float for v in action):
+        values = action                         # the training envs' action table: no array round trip
+    else:
+        try:
+            arr = np.asarray(action, np.float64)
+        except (TypeError, ValueError) as err:
+            raise ValueError(f"action: expected 3 numbers {ACTION_FIELDS}, got {action!r} ({err})") from None
+        if arr.size != 3:
+            raise ValueError(f"action: expected 3 numbers {ACTION_FIELDS}, got shape {arr.shape}")
+        values = arr.reshape(3).tolist()
     for name, v in zip(ACTION_FIELDS, values):
         if not math.isfinite(v):
             raise ValueError(f"action {name}: {v} is not finite")
@@ -243,7 +246,8 @@ class SocialNavCore:
         a0, a1, a2 = check_action(action)              # before any state changes
         if self.scene is None:
             raise RuntimeError("step() before reset()")
-        a0, a1, a2 = (min(max(a, lo), hi) for a, lo, hi in zip((a0, a1, a2), rc.action_low, rc.action_high))
+        lo, hi = rc.action_low, rc.action_high
+        a0, a1, a2 = min(max(a0, lo[0]), hi[0]), min(max(a1, lo[1]), hi[1]), min(max(a2, lo[2]), hi[2])
         physics = self.physics
         x0, y0, th0 = physics.pose.tolist()
         self.humans = self.crowd.step((x0, y0), self.robot_vel)

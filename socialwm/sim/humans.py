@@ -95,6 +95,14 @@ def point_at_arc(wp: np.ndarray, s: float, table: tuple | None = None) -> tuple[
     return wp[i] + (s - cum[i]) / li * seg[i], seg[i] / li
 
 
+def _row_band(grid, y: float, half_m: float) -> tuple[int, int]:
+    """The node id range [lo, hi) of the nodes whose y is within half_m of y (node ids run row by row)."""
+    ys = grid._py.get("node_y")
+    if ys is None:
+        ys = grid._py["node_y"] = np.ascontiguousarray(grid.node_xy[:, 1])
+    return int(np.searchsorted(ys, y - half_m, "left")), int(np.searchsorted(ys, y + half_m, "right"))
+
+
 def spawn_humans(scene, hcfg, res_m: float, rng: np.random.Generator, n: int,
                  robot_start: np.ndarray, robot_route: np.ndarray, speed_ratio: float = 1.0):
     """Spec list of n humans: dicts with start, waypoints, speed_m_per_step, rgb, kind."""
@@ -146,12 +154,15 @@ def spawn_humans(scene, hcfg, res_m: float, rng: np.random.Generator, n: int,
                 dist = float(np.clip(s_arc * speed / (0.25 * speed_ratio) * rng.uniform(0.8, 1.2),
                                      1.2, 5.0))
                 # nodes dist +- 0.6 m from P (the squared distance preselects a superset, cheaper than hypot)
-                rel = grid.node_xy - P
+                # among the band of node rows within that distance of P's y (node ids are row-major, so
+                # the band is one id range and the ids stay ascending)
+                lo, hi = _row_band(grid, float(P[1]), dist + 0.6 + 1e-3)
+                rel = grid.node_xy[lo:hi] - P
                 r2 = rel[:, 0] * rel[:, 0] + rel[:, 1] * rel[:, 1]
                 near = np.flatnonzero((r2 < (dist + 0.6 + 1e-6) ** 2) & (r2 > max(dist - 0.6 - 1e-6, 0.0) ** 2))
                 d = np.hypot(rel[near, 0], rel[near, 1])
                 ring = np.abs(d - dist) < 0.6
-                cand, d = near[ring], d[ring]           # ascending node ids, their distances
+                cand, d = near[ring] + lo, d[ring]      # ascending node ids, their distances
                 if len(cand) == 0:
                     continue
                 pick = rng.choice(len(cand), min(40, len(cand)), replace=False)
