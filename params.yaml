@@ -250,6 +250,11 @@ eval:                      # stages 06 / 07: closed loop, no keep-out gate (docs
     yield_move: primitives # those chunks: primitives (the fixed ones) | turn_and_walk (turn toward a free point beside or behind
                            #   the blocked way, then walk to it; see docs/method.md, "Social-WM+")
     yield_distance_m: 0.8  # turn_and_walk: how far from where it got stuck
+    depth_guard: false     # refuse the candidates that walk into a pedestrian the depth camera saw (found against
+                           #   the map's walls, remembered out of view; docs/method.md, "Social-WM+") ...
+    guard_distance_m: 0.7  # ... within this centre distance (the collection's keep-out gate) ...
+    guard_memory_steps: 8  # ... seen in the last this many steps ...
+    guard_assoc_m: 0.6     # ... a detection this near a remembered one's predicted position is the same pedestrian
   # image-goal diagnostics (stage 07 -> eval_image/diagnostics.json; docs/metrics.md)
   diag_radii_m: [0.5, 1.0]         # closest-approach SR radii (the headline SR stays at sim.episode.success_radius_m)
   diag_landscape_episodes: 1       # routes whose goal + diag_landscape_nodes nodes get a cost landscape (0 = none)
@@ -400,7 +405,7 @@ profiles:
     train_rl: {total_steps: 1024, envs: 4, scenes: 2, checkpoint_every: 4, progress: 0}
     planner: {candidates: 4, calibration_chunks: 200}
     eval: {episodes: 3, transfer_episodes: 2, image_episodes: 2, workers: 2, plot_episodes: 2, progress: false,
-           diag_route_states: 3}
+           diag_route_states: 3, recovery: {depth_guard: true}}
     ablations: {cem: {samples: 8, iterations: 2, elites: 2}}
     diffusion: {channels: [16, 32], n_groups: 4, cond_dim: 32, time_emb_dim: 16, train_steps: 20, inference_steps: 4}
     train_diffusion: {epochs: 1, batch_size: 32, val_windows: 50, eval_k: 4, progress: false}

@@ -250,10 +250,11 @@ def admission_rows(cfg: AblationsConfig, setup: EvalSetup, tau: dict, out_dir: P
 
 
 def yield_rows(cfg: AblationsConfig, setup: EvalSetup, tau: dict, out_dir: Path) -> tuple[dict, dict]:
-    """Social-WM+ with each yield move on the home `final_position` episodes; the params row is stage 06's run
-    (its logs reused), the other move's row backs off for at least TURN_AND_WALK_BACKOFF_STEPS when it turns and
-    walks. Each row carries `steps_per_m` and, but the params row, `paired` (SR, H-Coll, PSC: mean difference
-    to the params row over the episodes both played, with its 95% paired bootstrap interval)."""
+    """Social-WM+ with each yield move on the home `final_position` episodes, and the params' move with the depth
+    guard toggled; the params row is stage 06's run (its logs reused), the other move's row backs off for at least
+    TURN_AND_WALK_BACKOFF_STEPS when it turns and walks. Each row carries `steps_per_m` and, but the params row,
+    `paired` (SR, H-Coll, PSC: mean difference to the params row over the episodes both played, with its 95%
+    paired bootstrap interval)."""
     import dataclasses
 
     from socialwm.eval.episodes import eval_sim_config
@@ -272,6 +273,10 @@ def yield_rows(cfg: AblationsConfig, setup: EvalSetup, tau: dict, out_dir: Path)
         if move == "turn_and_walk":
             rec = dataclasses.replace(rec, backoff_steps=max(rec.backoff_steps, TURN_AND_WALK_BACKOFF_STEPS))
         specs[YIELD_LABELS[move]] = (MethodSpec(f"{base.name}_yield_{move}", dict(base.kwargs, recovery_cfg=rec)), rec)
+    guard = "no depth guard" if ev.recovery.depth_guard else "with the depth guard"   # the params' move, toggled
+    rec = dataclasses.replace(ev.recovery, depth_guard=not ev.recovery.depth_guard)
+    specs[f"{YIELD_LABELS[own]}, {guard}"] = (MethodSpec(f"{base.name}_guard_{int(rec.depth_guard)}",
+                                                         dict(base.kwargs, recovery_cfg=rec)), rec)
     episodes = episodes_for(setup, "home", ADMISSION_GOAL)
     episodes = episodes[:cfg.yield_episodes] if cfg.yield_episodes else episodes
     reuse = [setup.artifacts / "eval" / ADMISSION_GOAL / YIELD_METHOD]
@@ -281,7 +286,7 @@ def yield_rows(cfg: AblationsConfig, setup: EvalSetup, tau: dict, out_dir: Path)
         m = evaluate(spec, eval_sim_config(sim, "home"), episodes, ADMISSION_GOAL, run_dir, ev.subgoal_spacing_m,
                      ev.workers, setup.planner.num_threads, ev.progress, thresholds(sim), reuse_from=reuse,
                      batch_episodes=ev.batch_episodes)
-        rows[row] = dict(m, yield_move=rec.yield_move, backoff_steps=rec.backoff_steps,
+        rows[row] = dict(m, yield_move=rec.yield_move, backoff_steps=rec.backoff_steps, depth_guard=rec.depth_guard,
                          steps_per_m=steps_per_metre(run_dir))
         if first is None:
             first = run_dir

@@ -121,7 +121,9 @@ class RecoveryConfig:
     from where the robot got stuck, beside or behind the blocked way on the map, then walk to it: only
     turning in place and forward moves, which the world model has seen and the camera looks along);
     route_candidates: score the map route follower's chunk (full and half speed) beside the proposer's
-    while planning normally."""
+    while planning normally; depth_guard: refuse the candidates that walk within guard_distance_m of a
+    pedestrian the depth camera saw in the last guard_memory_steps steps (detections matched to the memory
+    within guard_assoc_m; socialwm.planner.depth_guard)."""
 
     window_steps: int = field(default=40, metadata={"min": 2, "max": 10000})
     min_progress_m: float = field(default=0.3, metadata={"min": 0.0, "max": 100.0})
@@ -137,6 +139,10 @@ class RecoveryConfig:
     yield_move: str = field(default="primitives", metadata={"choices": ["primitives", "turn_and_walk"]})
     yield_distance_m: float = field(default=0.8, metadata={"min": 0.1, "max": 5.0})
     route_candidates: bool = True
+    depth_guard: bool = False
+    guard_distance_m: float = field(default=0.7, metadata={"min": 0.0, "max": 5.0})
+    guard_memory_steps: int = field(default=8, metadata={"min": 0, "max": 1000})
+    guard_assoc_m: float = field(default=0.6, metadata={"min": 0.01, "max": 5.0})
 
     def __post_init__(self):
         check_bounds(self)

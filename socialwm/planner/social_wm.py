@@ -93,6 +93,7 @@ class EpisodeState:
                                                                    "subgoal_index")})
     last_plan: dict | None = None
     recovery: Any = None                                # socialwm.planner.recovery.RecoveryState (that row only)
+    guard: Any = None                                   # socialwm.planner.depth_guard.GuardState (optional)
     step: int = 0
 
 
@@ -105,7 +106,7 @@ class SocialWMPolicy:
     def __init__(self, wm, encoder, proposer, candidates: int, tau: float | None, fallback: str = "wait",
                  jpeg_quality: int | None = 95, name: str = "social_wm", safety_metric: str = "xy",
                  position_distance: str = "euclidean", image_cost_kind: str = "cosine_max", recovery_cfg=None,
-                 robot_cfg=None):
+                 robot_cfg=None, guard=None):
         if position_distance not in ("euclidean", "geodesic"):
             raise ValueError(f"position_distance must be 'euclidean' or 'geodesic', got {position_distance!r}")
         self.wm, self.encoder, self.proposer = wm.eval(), encoder, proposer
@@ -125,6 +126,7 @@ class SocialWMPolicy:
             if robot_cfg is None:
                 raise ValueError("the recovery's route and yield chunks need the robot's config (robot_cfg)")
             self.recovery = Recovery(recovery_cfg, robot_cfg, wm.cfg.horizon_len)
+        self.guard = guard                     # socialwm.planner.depth_guard.DepthGuard (social_wm_plus, optional)
 
     def use_rollout_runtime(self, runtime: str) -> "SocialWMPolicy":
         """Run the candidates' rollout on 'torch' (eager) or 'openvino' (socialwm.planner.rollout_runtime)."""
@@ -164,6 +166,14 @@ class SocialWMPolicy:
                                  f"goal setting {ctx.goal_setting!r} has none")
             state.recovery = self.recovery.start(ctx)
             state.log.update(recovery_mode=[])
+        if self.guard is not None:
+            from socialwm.sim.scene import make_scene, scene_from_id
+
+            spec = ctx.spec
+            walls = (scene_from_id(spec["scene_id"]) if "scene_id" in spec else
+                     make_scene(spec["family"], spec["split"], int(spec["scene_index"]))).walls
+            state.guard = self.guard.start(walls)
+            state.log.update(guard_refused=[], guard_tracks=[])
         if "final" in ctx.goal_images:
             state.z_goal_final = self.encode_images(ctx.goal_images["final"][None])[0]
         if "nodes" in ctx.goal_images:
@@ -255,9 +265,13 @@ class SocialWMPolicy:
                 inf = torch.full_like(cost, float("inf"))
                 selectable = self.recovery.selectable(s.recovery, k_proposed).to(cost.device)
                 cost, c_choice = torch.where(selectable, cost, inf), torch.where(selectable, c_choice, inf)
+            refused = None
+            if s.guard is not None:                          # walking into a pedestrian the camera saw
+                refused = self.guard.refused(s.guard, pose, chunks[i]).to(c_choice.device)
+                c_choice = torch.where(refused, torch.full_like(c_choice, float("inf")), c_choice)
             index, admissible = choose(c_choice, cost, self.tau, self.fallback)
             plans.append({"chunks": chunks[i], "z_future": z_future[i], "c_safe": c_safe[i], "cost": cost,
-                          "index": index, "admissible": admissible, "node": node})
+                          "index": index, "admissible": admissible, "node": node, "refused": refused})
         return plans
 
     def plan(self, obs: dict) -> dict:
@@ -265,7 +279,11 @@ class SocialWMPolicy:
         return self.plan_batch([self.state], [obs])[0]
 
     def act_batch(self, states: list[EpisodeState], obs: list[dict], infos: list[dict]) -> list[np.ndarray]:
-        """The nominal actions (fwd_m, lat_m, yaw_rad) of B episodes stepped together (infos unused)."""
+        """The nominal actions (fwd_m, lat_m, yaw_rad) of B episodes stepped together (infos: the depth
+        guard's camera ray casts from their robot pose and pedestrians; unused without it)."""
+        if self.guard is not None:
+            for s, info in zip(states, infos):
+                self.guard.sense(s.guard, s.step, info["robot_pose"], info["humans"])
         actions = []
         for s, o, plan in zip(states, obs, self.plan_batch(states, obs)):
             s.last_plan, index = plan, plan["index"]
@@ -278,6 +296,9 @@ class SocialWMPolicy:
             s.log["n_admissible"].append(int(plan["admissible"].sum()))
             s.log["fallback"].append(index is None or not bool(plan["admissible"][index]))
             s.log["subgoal_index"].append(int(plan["node"]))
+            if s.guard is not None:
+                s.log["guard_refused"].append(int(plan["refused"].sum()))
+                s.log["guard_tracks"].append(len(s.guard.tracks))
             if rs is not None:
                 s.log["recovery_mode"].append(rs.mode)
                 self.recovery.update(rs, s.step, o["pose"], s.ctx.goal_field)
@@ -298,6 +319,7 @@ def build_social_wm(sim_cfg, encoder_cfg, wm_path: str, cvae_path: str, planner_
     `cem_cfg`) or 'diffusion' (the Diffusion Policy checkpoint at `diffusion_path`): the planners ablation.
     recovery_cfg: a RecoveryConfig for the social_wm_plus row (socialwm.planner.recovery), None = the paper's."""
     from socialwm.encoders.registry import make_encoder
+    from socialwm.planner.depth_guard import DepthGuard
     from socialwm.wm.model import load_world_model
 
     if proposer not in PROPOSERS:
@@ -309,8 +331,10 @@ def build_social_wm(sim_cfg, encoder_cfg, wm_path: str, cvae_path: str, planner_
     chunks = PROPOSERS[proposer](wm, planner_cfg, device, dict(cvae_path=cvae_path, cem_cfg=cem_cfg,
                                                                diffusion_path=diffusion_path))
     encoder = make_encoder(dataclasses.replace(encoder_cfg, device=device))
+    guard = DepthGuard(recovery_cfg, sim_cfg) if recovery_cfg is not None and recovery_cfg.depth_guard else None
     policy = SocialWMPolicy(wm, encoder, chunks, planner_cfg.candidates, tau if safety else None, planner_cfg.fallback,
                             jpeg_quality if planner_cfg.jpeg_roundtrip else None, name=name,
                             safety_metric=planner_cfg.safety_metric, position_distance=planner_cfg.position_distance,
-                            image_cost_kind=planner_cfg.image_cost, recovery_cfg=recovery_cfg, robot_cfg=sim_cfg.robot)
+                            image_cost_kind=planner_cfg.image_cost, recovery_cfg=recovery_cfg, robot_cfg=sim_cfg.robot,
+                            guard=guard)
     return policy.use_rollout_runtime(planner_cfg.rollout_runtime if device == "cpu" else "torch")

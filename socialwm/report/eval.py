@@ -61,19 +61,28 @@ def recovery_line(run_dir) -> str:
     """What the social_wm_plus row's recovery did, read from its episode logs (recovery_mode per step)."""
     from socialwm.planner.recovery import BACKOFF, HOLD
 
-    modes = []
+    modes, refused, n_adm = [], [], []
     for path in sorted(Path(run_dir, "episodes").glob("*.npz")):
         with np.load(path, allow_pickle=False) as z:
             if "recovery_mode" in z.files:
                 modes.append(z["recovery_mode"])
+            if "guard_refused" in z.files:
+                refused.append(z["guard_refused"])
+                n_adm.append(z["n_admissible"])
     if not modes:
         return "Social-WM+ (ours): no recovery log in its episodes."
     steps = np.concatenate(modes)
     fired = np.mean([bool((m == BACKOFF).any()) for m in modes])
     backed, held = 100 * np.mean(steps == BACKOFF), 100 * np.mean(steps == HOLD)
-    return (f"Social-WM+ (ours: route candidates, yield, replan): its no-progress detector fired in "
-            f"{100 * fired:.0f}% of the {len(modes)} episodes; {backed:.1f}% of its steps backed off and "
-            f"{held:.1f}% held still for a pedestrian to pass (docs/method.md, \"Social-WM+\").")
+    guard = ""
+    if refused:
+        ref, adm = np.concatenate(refused), np.concatenate(n_adm)
+        guard = (f"; its depth guard refused a candidate on {100 * np.mean(ref > 0):.1f}% of the steps, and on "
+                 f"{100 * np.mean((ref > 0) & (adm == 0)):.1f}% none was left admissible after it (the robot waited)")
+    parts = "route candidates, yield, replan" + (", depth guard" if refused else "")
+    return (f"Social-WM+ (ours: {parts}): its no-progress detector fired in {100 * fired:.0f}% of the "
+            f"{len(modes)} episodes; {backed:.1f}% of its steps backed off and {held:.1f}% held still for a "
+            f"pedestrian to pass{guard} (docs/method.md, \"Social-WM+\").")
 
 
 def load_log(path) -> dict:

@@ -288,15 +288,19 @@ def yield_table(root: Path, abl: dict | None) -> list[str]:
         return _on_demand_not_run(root, "yield")
     rows = []
     for name, m in abl["rows"].items():
-        rows.append([name, m.get("backoff_steps", "-"), m["episodes"],
+        guard = m.get("depth_guard")
+        rows.append([name, m.get("backoff_steps", "-"), "-" if guard is None else ("yes" if guard else "no"),
+                     m["episodes"],
                      *(rate_cell(m, k) for k in ("SR", "H-Coll", "timeout", "PSC")), _steps_per_m_cell(m),
                      *(_paired_cell(m, k) for k in ("SR", "H-Coll", "PSC"))])
     lines = [f"Social-WM+ on the fixed home test episodes ({_meta_line(abl['meta'])}): how it yields when the "
              "no-progress detector fires, the fixed back-off primitives against turning toward a free map point "
-             "beside or behind the blocked way and walking to it (docs/method.md, \"Social-WM+\"). Not in the "
-             "paper.", ""]
-    lines += [md_table(["yield move", "backoff steps", "episodes", "SR %", "H-Coll %", "timeout %", "PSC %",
-                        "steps / m", "paired: SR points", "paired: H-Coll points", "paired: PSC points"], rows), ""]
+             "beside or behind the blocked way and walking to it, and the params' move with its depth guard (it "
+             "refuses the candidates that walk into a pedestrian the depth camera saw) toggled (docs/method.md, "
+             "\"Social-WM+\"). Not in the paper.", ""]
+    lines += [md_table(["yield move", "backoff steps", "depth guard", "episodes", "SR %", "H-Coll %", "timeout %",
+                        "PSC %", "steps / m", "paired: SR points", "paired: H-Coll points", "paired: PSC points"],
+                       rows), ""]
     return lines + _meta_notes(abl["meta"])
 
 
