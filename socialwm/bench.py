@@ -96,8 +96,10 @@ def bench_rl_env(sim_cfg, rl_cfg, steps: int, repeats: int, size: int = 128, loc
     """Steps/s on one core of the learned baselines' training env (depth row, no image; socialwm.rl.env.TrainEnv,
     one env, max humans) with the point-nav reward and with Falcon's (privileged targets included), against the
     RGB env at size x size (SocialNavEnv, mode 'eval'), on the same two Discrete(4) action streams: `pursuit`
-    (the route follower's commands as discrete actions: episodes as a navigating policy plays them) and
-    `random` (uniform: short episodes, resets weigh more); interleaved, median of `repeats` rounds. Only the
+    (the route follower's commands as discrete actions: episodes as a navigating policy plays them, which end at
+    the goal within a few dozen steps, so episode starts weigh more) and `random` (uniform: episodes that end on a
+    contact or at the step limit, so mostly steps); interleaved, median of `repeats` rounds, with the episode
+    starts per 1,000 steps each env had (`{stream}_{env}_starts_per_1k`). Only the
     envs' own calls are timed (step and episode starts; the training env's reward and privileged targets are
     inside its step), not the route follower that picks the pursuit actions.
 
@@ -115,6 +117,7 @@ def bench_rl_env(sim_cfg, rl_cfg, steps: int, repeats: int, size: int = 128, loc
     table, yaw_max = action_table(cfg.robot), cfg.robot.yaw_max_rad
     envs = ("rgb", "ppo_pointnav", "falcon", "ppo_pointnav_lockstep", "falcon_lockstep")
     rates = {(stream, env): [] for stream in ("pursuit", "random") for env in envs}
+    starts = {key: [] for key in rates}
     for r in range(repeats):
         for stream in ("pursuit", "random"):
             rand = np.random.default_rng(r).integers(0, 4, size=steps).tolist()
@@ -122,7 +125,7 @@ def bench_rl_env(sim_cfg, rl_cfg, steps: int, repeats: int, size: int = 128, loc
             env = SocialNavEnv(rgb_cfg, mode="eval")
             _warm([env.core], 8)
             _, info = env.reset(seed=r, options={"scene_index": int(rng.integers(8))})
-            busy = 0.0
+            busy, ends = 0.0, 0
             for k in range(steps):
                 a = _discrete_pursuit(follower, info, yaw_max) if stream == "pursuit" else rand[k]
                 t0 = time.perf_counter()
@@ -132,30 +135,36 @@ def bench_rl_env(sim_cfg, rl_cfg, steps: int, repeats: int, size: int = 128, loc
                 busy += time.perf_counter() - t0
                 if term or trunc:
                     follower.reset()
+                    ends += 1
             rates[(stream, "rgb")].append(steps / busy)
+            starts[(stream, "rgb")].append(1000.0 * ends / steps)
             for row, fn in (("ppo_pointnav", habitat), ("falcon", falcon)):
                 for n in (1, lockstep):
                     key = row if n == 1 else f"{row}_lockstep"
                     train_env = TrainEnv(cfg, rl_cfg, n, 8, seed=r, need_privileged=row == "falcon")
                     _warm(train_env.cores, 8)
                     train_env.reset_all()
-                    rates[(stream, key)].append(_time_train_env(train_env, fn, stream, steps, r, yaw_max))
+                    rate, per_1k = _time_train_env(train_env, fn, stream, steps, r, yaw_max)
+                    rates[(stream, key)].append(rate)
+                    starts[(stream, key)].append(per_1k)
     med = {k: statistics.median(v) for k, v in rates.items()}
     return dict(size=size, rays=rl_cfg.depth_rays, runs=repeats, humans=cfg.humans.max_count, steps=steps,
                 lockstep=lockstep,
                 **{f"{s}_{e}_steps_per_s": v for (s, e), v in med.items()},
+                **{f"{s}_{e}_starts_per_1k": statistics.median(v) for (s, e), v in starts.items()},
                 **{f"{s}_ratio_{e}": med[(s, e)] / med[(s, "rgb")] for (s, e) in med if e != "rgb"})
 
 
-def _time_train_env(env, reward_fn, stream: str, steps: int, seed: int, yaw_max: float) -> float:
-    """Env steps per second (all of `env`'s envs together) over about `steps` env steps of one action stream,
-    timing env.step only (not the route followers that pick the pursuit actions)."""
+def _time_train_env(env, reward_fn, stream: str, steps: int, seed: int, yaw_max: float) -> tuple[float, float]:
+    """(env steps per second, all of `env`'s envs together; episode starts per 1,000 env steps) over about
+    `steps` env steps of one action stream, timing env.step only (not the route followers that pick the pursuit
+    actions)."""
     from socialwm.baselines.route_follower import RouteFollower
 
     n = env.n
     followers = [RouteFollower(env.sim_cfg.robot) for _ in range(n)]
     rand = np.random.default_rng(seed).integers(0, 4, size=(max(1, steps // n), n))
-    busy = 0.0
+    busy, ends = 0.0, 0
     for k in range(len(rand)):
         if stream == "pursuit":
             a = np.array([_discrete_pursuit(f, {"robot_pose": c.physics.pose, "route": c.route, "goal": c.goal},
@@ -167,33 +176,43 @@ def _time_train_env(env, reward_fn, stream: str, steps: int, seed: int, yaw_max:
         busy += time.perf_counter() - t0
         for i in np.flatnonzero(done).tolist():
             followers[i].reset()
-    return rand.size / busy
+            ends += 1
+    return rand.size / busy, 1000.0 * ends / rand.size
 
 
 def rl_env_section(r: dict) -> list[str]:
+    def starts(stream, env):                          # episode starts per 1,000 steps (older bench.json: none)
+        v = r.get(f"{stream}_{env}_starts_per_1k")
+        return "-" if v is None else f"{v:.1f}"
+
     rows = []
     for stream, what in (("pursuit", "route pursuit"), ("random", "uniform random")):
-        rows += [[what, f"RGB env {r['size']}x{r['size']}", f"{r[f'{stream}_rgb_steps_per_s']:.1f}", "1.00"],
+        rows += [[what, f"RGB env {r['size']}x{r['size']}", f"{r[f'{stream}_rgb_steps_per_s']:.1f}", "1.00",
+                  starts(stream, "rgb")],
                  [what, "training env, point-nav reward", f"{r[f'{stream}_ppo_pointnav_steps_per_s']:.1f}",
-                  f"{r[f'{stream}_ratio_ppo_pointnav']:.2f}"],
+                  f"{r[f'{stream}_ratio_ppo_pointnav']:.2f}", starts(stream, "ppo_pointnav")],
                  [what, "training env, Falcon reward + privileged targets", f"{r[f'{stream}_falcon_steps_per_s']:.1f}",
-                  f"{r[f'{stream}_ratio_falcon']:.2f}"]]
+                  f"{r[f'{stream}_ratio_falcon']:.2f}", starts(stream, "falcon")]]
         if f"{stream}_ppo_pointnav_lockstep_steps_per_s" in r:
             rows += [[what, f"training env x {r['lockstep']} in lockstep (as stage 05), {name}",
-                      f"{r[f'{stream}_{row}_lockstep_steps_per_s']:.1f}", f"{r[f'{stream}_ratio_{row}_lockstep']:.2f}"]
+                      f"{r[f'{stream}_{row}_lockstep_steps_per_s']:.1f}", f"{r[f'{stream}_ratio_{row}_lockstep']:.2f}",
+                      starts(stream, f"{row}_lockstep")]
                      for row, name in (("ppo_pointnav", "point-nav reward"),
                                        ("falcon", "Falcon reward + privileged targets"))]
     return [f"## Learned baselines' training env (depth row of {r['rays']} rays, no image; {r['humans']} humans)", "",
             f"One env, and {r.get('lockstep', 1)} stepped together as stage 05 trains them (env steps/s in total), "
             f"on one core against the RGB env at {r['size']}x{r['size']} (eval mode) on the same Discrete(4) action "
-            "streams: route pursuit (the route follower's commands as discrete actions) and uniform random "
-            f"(short episodes, resets weigh more); {r['steps']} steps, interleaved, median of {r['runs']} rounds, "
+            "streams: route pursuit (the route follower's commands as discrete actions: its episodes end at the goal "
+            "within a few dozen steps, so episode starts weigh more) and uniform random (its episodes end on a "
+            "contact or at the step limit: mostly steps; the last column counts each env's episode starts); "
+            f"{r['steps']} steps, interleaved, median of {r['runs']} rounds, "
             "timing the envs' own calls (steps and episode starts, not the route follower picking the actions), "
             "every env warmed first (one untimed episode start per scene, the pedestrians' ORCA simulators for every "
             "pedestrian count, and the scenes' anchor-to-anchor pedestrian routes: its robot physics, ORCA obstacle "
             "trees and route cache built, as in a long training run); "
             "goal: at least 3x the RGB env.", "",
-            md_table(["actions", "env", "steps/s (one core)", "ratio to RGB"], rows), ""]
+            md_table(["actions", "env", "steps/s (one core)", "ratio to RGB", "episode starts / 1,000 steps"], rows),
+            ""]
 
 
 def bench_encoders(enc_cfg, sizes: list[int]) -> list[dict]:

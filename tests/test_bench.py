@@ -35,3 +35,24 @@ def test_planner_section_names_the_rows_rollout_runtime():
     text = "\n".join(planner_section(dict(bench, rollout_runtime="openvino")))
     assert "rollout runs on OpenVINO" in text and "| CVAE | 1 | 10.0 | 12.0 | 3.0 | 51 |" in text
     assert "rollout runs on torch eager" in "\n".join(planner_section(bench))      # older bench.json: torch
+
+
+def _rl_env(**extra):
+    r = dict(size=128, rays=64, runs=1, humans=6, steps=100, lockstep=16)
+    for stream in ("pursuit", "random"):
+        for env in ("rgb", "ppo_pointnav", "falcon", "ppo_pointnav_lockstep", "falcon_lockstep"):
+            r[f"{stream}_{env}_steps_per_s"] = 1000.0 if env == "rgb" else 3100.0
+            if env != "rgb":
+                r[f"{stream}_ratio_{env}"] = 3.1
+    return dict(r, **extra)
+
+
+def test_rl_env_section_counts_each_envs_episode_starts_and_reads_an_older_bench_json():
+    from socialwm.bench import rl_env_section
+
+    text = "\n".join(rl_env_section(_rl_env(pursuit_rgb_starts_per_1k=42.0, random_falcon_lockstep_starts_per_1k=2.5)))
+    assert "episode starts / 1,000 steps" in text
+    assert "| route pursuit | RGB env 128x128 | 1000.0 | 1.00 | 42.0 |" in text
+    assert "Falcon reward + privileged targets | 3100.0 | 3.10 | 2.5 |" in text
+    older = "\n".join(rl_env_section(_rl_env()))                       # no counts: a dash
+    assert "| uniform random | RGB env 128x128 | 1000.0 | 1.00 | - |" in older
