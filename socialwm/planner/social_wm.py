@@ -167,12 +167,9 @@ class SocialWMPolicy:
             state.recovery = self.recovery.start(ctx)
             state.log.update(recovery_mode=[])
         if self.guard is not None:
-            from socialwm.sim.scene import make_scene, scene_from_id
+            from socialwm.sim.scene import scene_of_spec
 
-            spec = ctx.spec
-            walls = (scene_from_id(spec["scene_id"]) if "scene_id" in spec else
-                     make_scene(spec["family"], spec["split"], int(spec["scene_index"]))).walls
-            state.guard = self.guard.start(walls)
+            state.guard = self.guard.start(scene_of_spec(ctx.spec).walls)
             state.log.update(guard_refused=[], guard_tracks=[])
         if "final" in ctx.goal_images:
             state.z_goal_final = self.encode_images(ctx.goal_images["final"][None])[0]

@@ -16,7 +16,7 @@ import torch
 from socialwm.rl.config import RLConfig
 from socialwm.rl.env import ACTIONS, DepthSensor, ObsBuilder, action_table
 from socialwm.rl.ppo import ROW_SPECS, build_models, split_current
-from socialwm.sim.scene import make_scene, scene_from_id
+from socialwm.sim.scene import scene_of_spec
 
 
 @dataclass
@@ -60,8 +60,7 @@ class RLPolicy:
 
     def start(self, ctx) -> EpisodeState:
         spec = ctx.spec
-        walls = (scene_from_id(spec["scene_id"]) if "scene_id" in spec else
-                 make_scene(spec["family"], spec["split"], int(spec["scene_index"]))).walls
+        walls = scene_of_spec(spec).walls
         state = EpisodeState(walls, ObsBuilder(self.cfg), np.random.default_rng([int(spec["seed"]), 5]))
         if self.dyn is not None:
             state.h, state.z = self.dyn.initial(1)

@@ -93,3 +93,10 @@ def scene_from_id(scene_id: str) -> Scene:
     """"home-train-0007" -> the Scene (cached)."""
     family, split, index = scene_id.rsplit("-", 2)
     return make_scene(family, split, int(index))
+
+
+def scene_of_spec(spec: dict) -> Scene:
+    """The Scene of an episode spec (`SocialNavEnv.episode_spec()`): by its scene_id, else family, split, index."""
+    if "scene_id" in spec:
+        return scene_from_id(spec["scene_id"])
+    return make_scene(spec["family"], spec["split"], int(spec["scene_index"]))
