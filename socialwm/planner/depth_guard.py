@@ -105,11 +105,8 @@ class DepthGuard:
     def observe(self, gs: GuardState, step: int, pose, depth: np.ndarray) -> None:
         """Update the memory with the depth row taken at `pose` at `step`."""
         dets = self.detect(gs.walls, pose, depth)
-        tracks, free = [], []
-        for t in gs.tracks:                                  # predicted where they should be now
-            px, py = self._position(t, step)
-            tracks.append((t, px, py))
-        used = set()
+        tracks = [(t, *self._position(t, step)) for t in gs.tracks]   # predicted where they should be now
+        used, gone = set(), set()                            # indices into tracks (= the old gs.tracks)
         for dx_, dy_ in dets:
             best, best_d = None, self.assoc_m
             for j, (_t, px, py) in enumerate(tracks):
@@ -133,7 +130,7 @@ class DepthGuard:
             if j in used:
                 continue
             if step - t.seen > self.memory_steps:
-                free.append(t)
+                gone.add(j)
                 continue
             # the camera looks where the track should be and sees past it: it is gone
             bearing = (math.atan2(py - y, px - x) - th + math.pi) % (2 * math.pi) - math.pi
@@ -141,8 +138,8 @@ class DepthGuard:
                 ahead = math.cos(bearing) * math.hypot(px - x, py - y)     # its depth along the axis
                 k = int(np.argmin(np.abs(self.xc + math.tan(bearing))))     # the ray toward it (xc > 0: right)
                 if depth[k] > ahead + 2 * self.radius_m:
-                    free.append(t)
-        gs.tracks = [t for t in gs.tracks if t not in free]
+                    gone.add(j)
+        gs.tracks = [t for j, t in enumerate(gs.tracks) if j not in gone]    # new tracks come after the old
         gs.step = step
 
     # ---- the guard --------------------------------------------------------------------------------------
