@@ -72,9 +72,9 @@ def grid_poses(node_pose, radius_m: float, step_m: float, yaw_offsets_deg: Seque
 
 def render_views(poses: np.ndarray, scene, cam_cfg, family: str | None = None) -> np.ndarray:
     """(P, H, W, 3) uint8 views at poses (P, 3), rendered as the memory's node images are (no pedestrians)."""
-    from socialwm.eval.topomap import _render_views
+    from socialwm.eval import topomap
 
-    return _render_views(np.asarray(poses, np.float64), scene, cam_cfg, family)
+    return topomap.render_views(np.asarray(poses, np.float64), scene, cam_cfg, family)
 
 
 def encode(images: np.ndarray, encode_fn: Callable[[np.ndarray], torch.Tensor], batch_size: int = 64) -> torch.Tensor:

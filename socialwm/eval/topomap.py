@@ -97,7 +97,11 @@ class TopologicalMemory:
         return k, self.node_poses[k, :2].copy()
 
 
-def _render_views(poses: np.ndarray, scene, cam_cfg, family) -> np.ndarray:
+def render_views(poses: np.ndarray, scene, cam_cfg, family: str | None = None, jpeg_quality: int | None = None
+                 ) -> np.ndarray:
+    """(P, H, W, 3) uint8: the camera view at each pose (P, 3) in `scene`, no pedestrians, with the scene's
+    appearance; family: the floor / ceiling style (default the scene's); jpeg_quality: round-trip each view
+    through JPEG at that quality, as the collected frames were (None = raw)."""
     from socialwm.sim.render import EgoRenderer
     from socialwm.sim.scene import scene_appearance
 
@@ -110,6 +114,13 @@ def _render_views(poses: np.ndarray, scene, cam_cfg, family) -> np.ndarray:
         rgb, _ = renderer.render(scene.walls, scene.wall_texture, scene.wall_rgb, pose,
                                  no_humans, no_rgb, style, appearance=appearance)
         out[k] = rgb
+    if jpeg_quality is not None:
+        import cv2
+
+        for k in range(len(out)):
+            bgr = np.ascontiguousarray(out[k, ..., ::-1])
+            ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)])
+            out[k] = cv2.imdecode(buf, cv2.IMREAD_COLOR)[..., ::-1]
     return out
 
 
@@ -118,10 +129,10 @@ def render_node_images(memory: TopologicalMemory, scene, cam_cfg, family: str | 
     """(N, H, W, 3) uint8: the camera view at each node, facing along the route, no pedestrians.
     scene: a socialwm.sim.scene.Scene; cam_cfg: CameraConfig; family: the floor / ceiling style
     ('home' | 'transfer'), default the scene's family."""
-    return _render_views(memory.node_poses, scene, cam_cfg, family)
+    return render_views(memory.node_poses, scene, cam_cfg, family)
 
 
 def render_goal_image(memory: TopologicalMemory, scene, cam_cfg, family: str | None = None
                       ) -> np.ndarray:
     """(H, W, 3) uint8: the view at the final goal facing along the last route segment."""
-    return _render_views(memory.node_poses[-1:], scene, cam_cfg, family)[0]
+    return render_views(memory.node_poses[-1:], scene, cam_cfg, family)[0]
