@@ -38,7 +38,8 @@ EVAL_IMG  := $(A)/eval_image/summary.json
 ABLATE    := $(A)/ablations/summary.json
 REPORT    := $(A)/report/summary.json
 RL_SRC    := $(wildcard socialwm/rl/*.py)
-EVAL_SRC  := $(wildcard socialwm/eval/*.py) $(RL_SRC) $(wildcard socialwm/planner/*.py) socialwm/baselines/astar.py \
+LOC_SRC   := $(wildcard socialwm/localiser/*.py)
+EVAL_SRC  := $(wildcard socialwm/eval/*.py) $(RL_SRC) $(LOC_SRC) $(wildcard socialwm/planner/*.py) socialwm/baselines/astar.py \
              socialwm/baselines/orca.py socialwm/baselines/route_follower.py socialwm/metrics.py \
              socialwm/report/eval.py socialwm/report/image_diag.py $(REPORT_CORE) \
              $(wildcard socialwm/cvae/*.py) socialwm/checkpoints.py $(wildcard socialwm/encoders/*.py) socialwm/wm/model.py \
@@ -104,7 +105,8 @@ $(TRAIN_WM): stages/03_train_wm.py $(wildcard socialwm/wm/*.py) socialwm/report/
 train_wm: $(TRAIN_WM)
 
 $(TRAIN_CVAE): stages/04_train_cvae.py $(wildcard socialwm/cvae/*.py) socialwm/checkpoints.py socialwm/report/cvae.py socialwm/wm/model.py socialwm/kinematics.py \
-               socialwm/wm/data.py $(REPORT_CORE) $(CORE) $(ST)/train_cvae.params.json $(TRAIN_WM) | $(VENV_OK)
+               socialwm/wm/data.py $(LOC_SRC) socialwm/report/localiser.py socialwm/eval/topomap.py $(SIM_SRC) \
+               $(REPORT_CORE) $(CORE) $(ST)/train_cvae.params.json $(TRAIN_WM) | $(VENV_OK)
 	$(PY) stages/04_train_cvae.py $(STAGE_ARGS)
 train_cvae: $(TRAIN_CVAE)
 

@@ -159,6 +159,37 @@ train_cvae:                # stage 04: trained on the frozen social_wm latents
   max_train_minutes: 0.0   # 0 = no cap
   progress: true
 
+localiser:                 # Social-WM+'s image goals (ours): depth from RGB, placed on the map (docs/method.md)
+  channels: [8, 16, 24, 32, 32]  # conv widths, each halving the height; one column per ray
+  rays: 64                 # depth columns per view (the depth camera's row)
+  input_height: 128
+  max_depth_m: 10.0
+  match_res_m: 0.05        # the walls' distance raster
+  match_clip_m: 0.25       # a ray end's distance to the walls counts up to this
+  yaw_bins: 72
+  search_radius: 1.3       # x the node spacing around the node before
+  prior_weight: 0.01       # pull toward one spacing ahead along the node before's heading [1 / m^2]
+  refine_m: 0.025
+  refine_deg: 1.5
+  beam: 4                  # chains of node poses kept (1 = greedy)
+
+train_localiser:           # stage 04, after the CVAE: the depth CNN on the collected frames
+  epochs: 8
+  windows_per_epoch: 32000 # frames per epoch
+  batch_size: 128
+  lr: 0.002
+  weight_decay: 0.01
+  val_windows: 2000
+  max_train_frames: 80000  # every k-th frame, at most this many (held in RAM: 24 KB each)
+  calibration_views: 400   # val views without pedestrians: the depth scale
+  eval_episodes: 10        # val-scene routes localised for reports/<p>/localiser.md
+  eval_spacing_m: 1.0      # their node spacing (eval.subgoal_spacing_m)
+  seed: 0
+  num_threads: 0
+  device: auto
+  max_train_minutes: 0.0
+  progress: true
+
 rl:                        # the learned baselines (docs/method.md "Learned baselines"); base = the released methods'
   depth_rays: 64           # one horizontal row of the depth camera over sim.camera.hfov_deg (our 2.5D world's depth image)
   depth_max_m: 10.0        # clipped and normalised to [0, 1], as the released 0-10 m depth
@@ -400,6 +431,9 @@ profiles:
                diag_pedestrian_epochs: 1, progress: false}
     cvae: {latent_dim: 4, hidden: 32, layers: 1}
     train_cvae: {epochs: 2, batch_size: 32, val_windows: 100, eval_k: 4, progress: false}
+    localiser: {channels: [8, 16], rays: 16, input_height: 32, yaw_bins: 24}
+    train_localiser: {epochs: 1, windows_per_epoch: 64, batch_size: 16, val_windows: 32, calibration_views: 8,
+                      eval_episodes: 1, progress: false}
     rl: {hidden: 32, rollout_steps: 32, dyn_deter: 16, dyn_stoch: 4, dyn_buffer: 400, dyn_warmup: 128, dyn_batches: 1,
          dyn_batch: 4, dyn_seq: 8}
     train_rl: {total_steps: 1024, envs: 4, scenes: 2, checkpoint_every: 4, progress: 0}
@@ -425,6 +459,8 @@ profiles:
     # lambda_id_imagined > 0 (not in the paper): the ID head also learns on imagined transitions, which the planner scores
     train_wm: {pretrain_epochs: 5, joint_epochs: 6, windows_per_epoch: 8000, lr: 0.001, lambda_id: 0.5, lambda_id_imagined: 0.5, sigreg_projections: 64, val_windows: 1000, max_train_minutes: 7.0}
     train_cvae: {epochs: 8, max_train_minutes: 4.0}   # base CVAE (2.9M parameters at M=16, D=64): ~3 min on 2 cores
+    # Social-WM+'s goal localiser: ~0.2 s a step of 128 frames on 2 cores; 6 epochs of 32,000 frames (~5 min)
+    train_localiser: {epochs: 6, max_train_minutes: 6.0}
     # learned baselines: the three rows at once on 2 cores, each capped at 25 min wall; 16 envs per row amortise the
     # network's per-step cost over the env steps; 4 epochs x 4 minibatches reuse each rollout more (CleanRL's)
     rl: {hidden: 256, epochs: 4, minibatches: 4, dyn_deter: 64, dyn_stoch: 16, dyn_warmup: 2000, dyn_batches: 2,

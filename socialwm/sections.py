@@ -14,10 +14,10 @@ STAGE_SECTIONS: dict[str, tuple[str, ...]] = {
     "collect": ("sim", "collect"),
     "encode_cache": ("encoder", "encode_cache"),
     "train_wm": ("sim", "world_model", "train_wm"),                       # sim: the robot's action bounds
-    "train_cvae": ("sim", "world_model", "cvae", "train_cvae"),
+    "train_cvae": ("sim", "collect", "world_model", "cvae", "train_cvae", "localiser", "train_localiser"),
     "train_rl": ("sim", "collect", "rl", "train_rl"),                     # collect: the training-scene pool
     "eval_position": ("sim", "collect", "encoder", "world_model", "planner", "eval"),  # collect: JPEG quality
-    "eval_image": ("sim", "collect", "encoder", "world_model", "planner", "eval"),
+    "eval_image": ("sim", "collect", "encoder", "world_model", "planner", "eval", "localiser"),
     "ablations": ("sim", "collect", "encoder", "world_model", "planner", "eval", "ablations", "diffusion",
                   "train_diffusion", "latent_ablation"),
     "report": ("sim", "planner", "eval", "report"),
@@ -36,6 +36,7 @@ def section_types() -> dict[str, type]:
     from socialwm.encoders.config import EncodeCacheConfig, EncoderConfig
     from socialwm.eval.config import AblationsConfig, EvalConfig
     from socialwm.latent.config import LatentAblationConfig
+    from socialwm.localiser.config import LocaliserConfig, TrainLocaliserConfig
     from socialwm.planner.config import PlannerConfig
     from socialwm.report.config import ReportConfig
     from socialwm.rl.config import RLConfig, TrainRLConfig
@@ -51,6 +52,8 @@ def section_types() -> dict[str, type]:
         "train_wm": TrainWMConfig,
         "cvae": CVAEConfig,
         "train_cvae": TrainCVAEConfig,
+        "localiser": LocaliserConfig,
+        "train_localiser": TrainLocaliserConfig,
         "rl": RLConfig,
         "train_rl": TrainRLConfig,
         "planner": PlannerConfig,

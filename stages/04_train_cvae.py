@@ -1,10 +1,13 @@
-"""Stage 04: train the CVAE trajectory proposer on the frozen social_wm latents and evaluate it.
+"""Stage 04: train the CVAE trajectory proposer on the frozen social_wm latents and evaluate it; then the
+goal localiser's depth CNN (Social-WM+'s image goals, ours) on the collected frames.
 
 Reads:  params.yaml sections `world_model` (T, H), `cvae`, `train_cvae` (and `sim.robot` for the
-        action bounds); artifacts/<profile>/train_wm/social_wm/model.pt (frozen world model),
-        artifacts/<profile>/collect/ (nominal actions), artifacts/<profile>/encode_cache/ (frozen tokens).
+        action bounds), `localiser`, `train_localiser` (and `sim`, `collect.jpeg_quality`);
+        artifacts/<profile>/train_wm/social_wm/model.pt (frozen world model),
+        artifacts/<profile>/collect/ (nominal actions, frames), artifacts/<profile>/encode_cache/ (frozen tokens).
 Writes: artifacts/<profile>/train_cvae/{model.pt, checkpoint.pt, history.json, summary.json},
-        reports/<profile>/cvae.md (+ figures/cvae_*.png).
+        artifacts/<profile>/train_cvae/localiser/{model.pt, checkpoint.pt, history.json, summary.json},
+        reports/<profile>/cvae.md (+ figures/cvae_*.png), reports/<profile>/localiser.md.
 """
 import logging
 import sys
@@ -14,12 +17,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from socialwm import io, pipeline  # noqa: E402
 from socialwm.cvae.train import train_cvae  # noqa: E402
+from socialwm.localiser.train import train_localiser  # noqa: E402
 from socialwm.report.cvae import write_report  # noqa: E402
+from socialwm.report.localiser import write_report as write_localiser_report  # noqa: E402
 
 with pipeline.stage("train_cvae") as run:
-    train_log = logging.getLogger("socialwm.cvae")        # the training loop's epoch lines go to the stage log
-    train_log.setLevel(logging.INFO)
-    train_log.handlers[:], train_log.propagate = run.log.handlers, False
+    for name in ("socialwm.cvae", "socialwm.localiser"):  # the training loops' epoch lines go to the stage log
+        train_log = logging.getLogger(name)
+        train_log.setLevel(logging.INFO)
+        train_log.handlers[:], train_log.propagate = run.log.handlers, False
     cvae_cfg, cfg, robot = run.params["cvae"], run.params["train_cvae"], run.params["sim"].robot
     bounds = (robot.action_low, robot.action_high)
     wm_path = run.artifact("train_wm", "social_wm", "model.pt")
@@ -45,5 +51,13 @@ with pipeline.stage("train_cvae") as run:
                "history_len": wm_cfg.history_len, "horizon_len": wm_cfg.horizon_len, "train_s": result["train_s"],
                "world_model": str(wm_path)}
     io.write_json(run.out_dir / "summary.json", summary)
+    loc_cfg, loc_train = run.params["localiser"], run.params["train_localiser"]
+    loc = train_localiser(run.artifact("collect"), run.out_dir / "localiser", run.params["sim"], loc_cfg, loc_train,
+                          run.params["collect"].jpeg_quality, loc_train.eval_spacing_m)
+    if not loc["complete"]:
+        raise ValueError("train_cvae: the goal localiser's training did not finish; rerun to resume")
+    io.write_json(run.out_dir / "localiser" / "summary.json", {k: v for k, v in loc.items() if k != "history"})
+    write_localiser_report(run.report_dir, run.profile, loc, loc_cfg, loc_train, pipeline.machine_description())
     run.summary(recon_l1_fwd_m=round(ev["recon_l1_physical"]["fwd_m"], 4), best_of_k_l1=round(ev["best_of_k_l1"], 4),
-                diversity=round(ev["diversity_pairwise_l2"], 4), train_s=result["train_s"])
+                diversity=round(ev["diversity_pairwise_l2"], 4), train_s=result["train_s"],
+                localiser_final_within_0_2m=loc["routes"].get("final_within_0.2m"), localiser_s=loc["train_s"])
