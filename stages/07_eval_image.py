@@ -3,7 +3,9 @@
 Reads:  params.yaml sections `sim`, `encoder`, `world_model`, `planner`, `eval` (and `collect.jpeg_quality`);
         the world-model and CVAE checkpoints (stages 03, 04) and tau (calibrated as in stage 06, shared
         through eval/planner_calibration.json).
-Writes: artifacts/<profile>/eval/{final_image,image_subgoal}/social_wm/{metrics.json, episodes.csv, episodes/},
+Writes: artifacts/<profile>/eval/{final_image,image_subgoal}/{social_wm,social_wm_plus}/{metrics.json, episodes.csv,
+        episodes/} (Social-WM+ when eval.methods names it: its goal localiser from stage 04 places the goal images
+        on the map),
         artifacts/<profile>/eval_image/{summary.json, diagnostics.json}, reports/<profile>/eval_<goal>.md (+ figures).
 Goal images are rendered at the goal / at each topological-memory node, facing along the route,
 without pedestrians. `--goal G` evaluates one goal setting only (`make eval GOAL=G`).
@@ -28,7 +30,8 @@ def main():  # guarded: the evaluation's worker processes (spawn) import this fi
     with pipeline.stage("eval_image", add_args=lambda p: p.add_argument("--goal", choices=GOALS)) as run:
         setup = experiment.EvalSetup.from_params(run.params, run.artifacts_root, run.report_dir, run.log)
         tau = experiment.planner_tau(setup)
-        methods = experiment.method_specs(setup, ["social_wm"], tau["tau"])
+        rows = [m for m in experiment.IMAGE_METHODS if m == "social_wm" or m in setup.eval.methods]
+        methods = experiment.method_specs(setup, rows, tau["tau"])
         goals = [run.extra_args.goal] if run.extra_args.goal else list(GOALS)
         results = {goal: experiment.run_goal(setup, goal, "home", methods, tau) for goal in goals}
         experiment.write_summary(run.out_dir / "summary.json", tau["tau"], results)

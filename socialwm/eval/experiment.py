@@ -27,11 +27,13 @@ from socialwm.eval.runner import MethodSpec, evaluate, file_digest
 if TYPE_CHECKING:
     from socialwm.encoders.config import EncoderConfig
     from socialwm.eval.config import EvalConfig
+    from socialwm.localiser.config import LocaliserConfig
     from socialwm.planner.config import PlannerConfig
     from socialwm.sim.config import SimConfig
     from socialwm.wm.config import WorldModelConfig
 
 TRANSFER_DIR = "eval_transfer"
+IMAGE_METHODS = ("social_wm", "social_wm_plus")  # the rows that read goal images (the others follow the route)
 CLEARANCE_OFF_DIR = "eval_clearance_off"      # final_position, home, pedestrians without the robot clearance
 
 
@@ -49,12 +51,14 @@ class EvalSetup:
     artifacts: Path
     reports: Path
     log: logging.Logger
+    localiser: LocaliserConfig | None = None   # Social-WM+'s goal localiser (stage 07 reads it; None elsewhere)
 
     @classmethod
     def from_params(cls, params, artifacts: Path, reports: Path, log: logging.Logger) -> "EvalSetup":
         """From a stage's params view (it must cover sim, collect, encoder, world_model, planner, eval)."""
         return cls(params["sim"], params["encoder"], params["world_model"], params["planner"], params["eval"],
-                   params["collect"].jpeg_quality, Path(artifacts), Path(reports), log)
+                   params["collect"].jpeg_quality, Path(artifacts), Path(reports), log,
+                   params["localiser"] if "localiser" in params else None)
 
 
 def thresholds(sim_cfg) -> dict:
@@ -72,6 +76,14 @@ def checkpoints(artifacts: Path) -> dict:
             stage = "03 (make train_wm)" if what == "wm_path" else "04 (make train_cvae)"
             raise FileNotFoundError(f"{path}: checkpoint missing; run stage {stage}")
     return {k: str(v) for k, v in paths.items()}
+
+
+def localiser_checkpoint(artifacts: Path) -> str:
+    """artifacts/<profile>/train_cvae/localiser/model.pt (Social-WM+'s goal localiser), or FileNotFoundError."""
+    path = Path(artifacts) / "train_cvae" / "localiser" / "model.pt"
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: goal-localiser checkpoint missing; run stage 04 (make train_cvae)")
+    return str(path)
 
 
 def rl_checkpoint(artifacts: Path, row: str) -> str:
@@ -114,8 +126,11 @@ def method_specs(setup: EvalSetup, methods, tau: float | None) -> list[MethodSpe
             ck = checkpoints(setup.artifacts)
             kwargs = dict(encoder_cfg=setup.encoder, planner_cfg=setup.planner, tau=tau,
                           jpeg_quality=setup.jpeg_quality, **ck)
-            if name == "social_wm_plus":            # ours: + route candidates, yield, replanning (position goals)
+            if name == "social_wm_plus":            # ours: + route candidates, yield, replanning
                 kwargs.update(name=name, recovery_cfg=setup.eval.recovery)
+                if setup.localiser is not None:     # image goals (stage 07): placed on the map by the goal localiser
+                    kwargs.update(localiser_path=localiser_checkpoint(setup.artifacts), localiser_cfg=setup.localiser,
+                                  subgoal_spacing_m=setup.eval.subgoal_spacing_m)
             specs.append(MethodSpec(name, kwargs))
         elif name in RL_METHODS:
             specs.append(MethodSpec(name, dict(checkpoint=rl_checkpoint(setup.artifacts, name))))
@@ -157,7 +172,7 @@ def run_goal(setup: EvalSetup, goal: str, family: str, methods: list[MethodSpec]
     episodes = episodes_for(setup, family, goal)          # the same specs for both pedestrian behaviours
     results, dirs = {}, {}
     for method in methods:
-        if goal in IMAGE_GOALS and method.name != "social_wm":
+        if goal in IMAGE_GOALS and method.name not in IMAGE_METHODS:
             continue                      # the baselines follow the route; goal images change nothing for them
         out = root / method.name
         results[method.name] = evaluate(method, cfg, episodes, goal, out, ev.subgoal_spacing_m, ev.workers,
@@ -201,7 +216,10 @@ def differences(setup: EvalSetup, n_episodes: int, tau: dict) -> list[str]:
         *(["Social-WM+ (ours, not in the paper): the Social-WM row's checkpoints, tau and CVAE, plus two candidates "
            "per step that follow the map's geodesic route (the A* controller run forward, full and half speed; "
            "through the same safety check), a no-progress detector that backs off and holds, and route "
-           "replanning around a passage that stays blocked (docs/method.md)."] if "social_wm_plus" in setup.eval.methods
+           "replanning around a passage that stays blocked (docs/method.md); on image goals it first places the goal "
+           "images on the scene's map (a depth CNN on the RGB view matched to the walls, the route's node images one "
+           "after the other from the start) and plans toward that place, never comparing latents with the goal "
+           "image."] if "social_wm_plus" in setup.eval.methods
           else []),
         "Position goals' cost: " + ("the Euclidean distance to the (sub)goal, as the paper's eq. 9."
                                     if planner.position_distance == "euclidean" else

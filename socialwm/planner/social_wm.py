@@ -10,7 +10,9 @@ lowest task cost is chosen and its first action executed. Goal settings:
   kinematically integrated pose (odometry: obs["pose"]) to the goal / to the next memory node,
   Euclidean (the paper's) or geodesic on the scene map (`position_distance`);
 - final_image / image_subgoal: cost = -max cosine similarity of the imagined latents to the goal
-  image's latent / to the next node image's latent (the node by the robot's position).
+  image's latent / to the next node image's latent (the node by the robot's position); with a goal
+  localiser (the social_wm_plus row, ours) the goal images are placed on the map at the episode's start
+  (`socialwm.localiser.goal`) and the robot plans toward that position as toward a position goal.
 
 The robot never sees human positions: only its camera, its pose and the goal.
 
@@ -95,6 +97,10 @@ class EpisodeState:
     recovery: Any = None                                # socialwm.planner.recovery.RecoveryState (that row only)
     guard: Any = None                                   # socialwm.planner.depth_guard.GuardState (optional)
     step: int = 0
+    target: str = "position"                            # what the task cost compares: 'position' or 'image'
+    subgoals: bool = False                              # toward the memory's next node (else the final goal)
+    goals: Any = None                                   # (k, 2) the goal localiser's places, best first (or None)
+    goal_index: int = 0                                 # the one the robot heads for
 
 
 class SocialWMPolicy:
@@ -106,7 +112,7 @@ class SocialWMPolicy:
     def __init__(self, wm, encoder, proposer, candidates: int, tau: float | None, fallback: str = "wait",
                  jpeg_quality: int | None = 95, name: str = "social_wm", safety_metric: str = "xy",
                  position_distance: str = "euclidean", image_cost_kind: str = "cosine_max", recovery_cfg=None,
-                 robot_cfg=None, guard=None):
+                 robot_cfg=None, guard=None, localiser=None):
         if position_distance not in ("euclidean", "geodesic"):
             raise ValueError(f"position_distance must be 'euclidean' or 'geodesic', got {position_distance!r}")
         self.wm, self.encoder, self.proposer = wm.eval(), encoder, proposer
@@ -127,6 +133,7 @@ class SocialWMPolicy:
                 raise ValueError("the recovery's route and yield chunks need the robot's config (robot_cfg)")
             self.recovery = Recovery(recovery_cfg, robot_cfg, wm.cfg.horizon_len)
         self.guard = guard                     # socialwm.planner.depth_guard.DepthGuard (social_wm_plus, optional)
+        self.localiser = localiser             # socialwm.localiser.goal.GoalLocaliser (social_wm_plus, image goals)
 
     def use_rollout_runtime(self, runtime: str) -> "SocialWMPolicy":
         """Run the candidates' rollout on 'torch' (eager) or 'openvino' (socialwm.planner.rollout_runtime)."""
@@ -159,11 +166,14 @@ class SocialWMPolicy:
     def start(self, ctx: EpisodeContext) -> EpisodeState:
         """A new episode's state; its draws come from a generator seeded with the episode's seed."""
         rng = torch.Generator().manual_seed(int(ctx.spec.get("seed", 0)))
-        state = EpisodeState(ctx, rng, self.proposer.start(rng))
+        goal = GOAL_SETTINGS[ctx.goal_setting]
+        state = EpisodeState(ctx, rng, self.proposer.start(rng), target=goal.target, subgoals=goal.subgoals)
+        if goal.target == "image" and self.localiser is not None:
+            self._localise(state)
         if self.recovery is not None:
-            if GOAL_SETTINGS[ctx.goal_setting].target != "position":
+            if state.target != "position":
                 raise ValueError(f"{self.name}: the recovery follows the geodesic distance to a position goal; "
-                                 f"goal setting {ctx.goal_setting!r} has none")
+                                 f"goal setting {ctx.goal_setting!r} has none (and no goal localiser places it)")
             state.recovery = self.recovery.start(ctx)
             state.log.update(recovery_mode=[])
         if self.guard is not None:
@@ -177,27 +187,71 @@ class SocialWMPolicy:
             state.z_nodes = self.encode_images(ctx.goal_images["nodes"])
         return state
 
+    def _localise(self, state: EpisodeState) -> None:
+        """Place the goal images on the map and plan toward the placed goal as toward a position goal (the
+        episode's planning context gets that goal, its geodesic field and the field's path from the start as
+        the route; no memory). Logs the placed goal and views."""
+        from socialwm.sim.scene import scene_of_spec
+
+        ctx = state.ctx
+        if ctx.nav_grid is None:
+            raise ValueError(f"{self.name}: the goal localiser needs the scene map (EpisodeContext.nav_grid)")
+        jpeg = lambda images: np.stack([self._jpeg(im) for im in images])        # as the planner sees frames
+        nodes = jpeg(ctx.goal_images["nodes"]) if "nodes" in ctx.goal_images else None
+        start = np.asarray(ctx.spec["start"], np.float64)
+        placed = self.localiser.locate(scene_of_spec(ctx.spec).walls, ctx.nav_grid, start,
+                                       jpeg(ctx.goal_images["final"][None])[0], nodes)
+        state.goals, state.target, state.subgoals = placed["goals"], "position", False
+        self._head_for(state, 0, start)
+        state.log.update(localised_goal=placed["goal_xy"].tolist(), localised_goals=placed["goals"].tolist(),
+                         localised_views=placed["poses"].tolist(), localise_s=[placed["seconds"]], goal_hypothesis=[])
+
+    def _head_for(self, state: EpisodeState, k: int, pose) -> None:
+        """Plan toward the localiser's k-th goal place: the episode's planning context gets it as its goal,
+        its geodesic field, and the field's path from `pose` as the route (no memory); the recovery restarts."""
+        from socialwm.planner.recovery import field_path
+        from socialwm.sim.geodesic import distance_field
+
+        goal_xy = np.asarray(state.goals[k], np.float64)
+        goal_field = distance_field(state.ctx.nav_grid, goal_xy)
+        state.goal_index = k
+        state.ctx = dataclasses.replace(state.ctx, goal_xy=goal_xy, memory=None, goal_field=goal_field,
+                                        route=field_path(goal_field, np.asarray(pose, np.float64)[:2]))
+        if self.recovery is not None and state.recovery is not None:
+            state.recovery = self.recovery.start(state.ctx)
+
+    def _search(self, state: EpisodeState, pose) -> None:
+        """Arrived at the localiser's current goal place and the episode goes on: head for the next one."""
+        if state.goals is None:
+            return
+        k = state.goal_index
+        arrived = float(np.hypot(*(np.asarray(pose, np.float64)[:2] - state.ctx.goal_xy))) < self.localiser.cfg.arrive_m
+        if arrived and k + 1 < len(state.goals):
+            self._head_for(state, k + 1, pose)
+        state.log["goal_hypothesis"].append(state.goal_index)
+
     def reset(self, ctx: EpisodeContext) -> None:
         self.state = self.start(ctx)
 
     def episode_log(self, state: EpisodeState | None = None) -> dict:
         log = (state or self.state).log
-        return {k: np.asarray(v, np.float32 if k == "c_safe_selected" else np.int32 if k != "fallback" else bool)
+        floats = ("c_safe_selected", "localised_goal", "localised_goals", "localised_views", "localise_s")
+        return {k: np.asarray(v, np.float32 if k in floats else np.int32 if k != "fallback" else bool)
                 for k, v in log.items()}
 
     def _task_cost(self, state: EpisodeState, pose, chunks, z_future):
-        goal, ctx = GOAL_SETTINGS[state.ctx.goal_setting], state.ctx
+        ctx = state.ctx
         node, target_xy = -1, ctx.goal_xy
-        if goal.subgoals:
+        if state.subgoals:
             node, target_xy = ctx.memory.subgoal(pose[:2])
         rs = state.recovery
         if rs is not None and rs.mode == BACKOFF:
             return self.recovery.backoff_cost(rs, pose, chunks), node
         if rs is not None and rs.detour_at(state.step) is not None:                     # around the blocked passage
             return position_cost(pose, chunks, ctx.goal_xy, rs.detour), node
-        if goal.target == "position":
+        if state.target == "position":
             return position_cost(pose, chunks, target_xy, self._field(state, node, target_xy)), node
-        z_goal = state.z_nodes[node] if goal.subgoals else state.z_goal_final
+        z_goal = state.z_nodes[node] if state.subgoals else state.z_goal_final
         return image_cost(z_future, z_goal, self.image_cost_kind), node
 
     def _field(self, state: EpisodeState, key: int, target_xy):
@@ -281,6 +335,8 @@ class SocialWMPolicy:
         if self.guard is not None:
             for s, info in zip(states, infos):
                 self.guard.sense(s.guard, s.step, info["robot_pose"], info["humans"])
+        for s, o in zip(states, obs):
+            self._search(s, o["pose"])
         actions = []
         for s, o, plan in zip(states, obs, self.plan_batch(states, obs)):
             s.last_plan, index = plan, plan["index"]
@@ -309,12 +365,16 @@ class SocialWMPolicy:
 
 def build_social_wm(sim_cfg, encoder_cfg, wm_path: str, cvae_path: str, planner_cfg, tau: float | None,
                     jpeg_quality: int = 95, name: str = "social_wm", safety: bool = True, proposer: str = "cvae",
-                    cem_cfg=None, diffusion_path: str | None = None, recovery_cfg=None):
+                    cem_cfg=None, diffusion_path: str | None = None, recovery_cfg=None,
+                    localiser_path: str | None = None, localiser_cfg=None, subgoal_spacing_m: float = 1.0):
     """The Social-WM policy from its checkpoints (what the eval worker processes call).
 
     proposer: a name in PROPOSERS: 'cvae' (the default: the stage-04 CVAE), 'cem' (LeWM-style MPC with
     `cem_cfg`) or 'diffusion' (the Diffusion Policy checkpoint at `diffusion_path`): the planners ablation.
-    recovery_cfg: a RecoveryConfig for the social_wm_plus row (socialwm.planner.recovery), None = the paper's."""
+    recovery_cfg: a RecoveryConfig for the social_wm_plus row (socialwm.planner.recovery), None = the paper's.
+    localiser_path: the stage-04 goal localiser (that row's image goals; None = eq. 10's image cost), matching and
+    searching with localiser_cfg (a LocaliserConfig; None = the checkpoint's);
+    subgoal_spacing_m: the topological memory's node spacing (the localiser walks its nodes)."""
     from socialwm.encoders.registry import make_encoder
     from socialwm.planner.depth_guard import DepthGuard
     from socialwm.wm.model import load_world_model
@@ -329,9 +389,16 @@ def build_social_wm(sim_cfg, encoder_cfg, wm_path: str, cvae_path: str, planner_
                                                                diffusion_path=diffusion_path))
     encoder = make_encoder(dataclasses.replace(encoder_cfg, device=device))
     guard = DepthGuard(recovery_cfg, sim_cfg) if recovery_cfg is not None and recovery_cfg.depth_guard else None
+    localiser = None
+    if localiser_path is not None:
+        from socialwm.localiser.goal import GoalLocaliser
+        from socialwm.localiser.model import load_depth_model
+
+        localiser = GoalLocaliser(load_depth_model(localiser_path), sim_cfg.camera.hfov_deg, subgoal_spacing_m,
+                                  localiser_cfg)
     policy = SocialWMPolicy(wm, encoder, chunks, planner_cfg.candidates, tau if safety else None, planner_cfg.fallback,
                             jpeg_quality if planner_cfg.jpeg_roundtrip else None, name=name,
                             safety_metric=planner_cfg.safety_metric, position_distance=planner_cfg.position_distance,
                             image_cost_kind=planner_cfg.image_cost, recovery_cfg=recovery_cfg, robot_cfg=sim_cfg.robot,
-                            guard=guard)
+                            guard=guard, localiser=localiser)
     return policy.use_rollout_runtime(planner_cfg.rollout_runtime if device == "cpu" else "torch")

@@ -39,6 +39,7 @@ LATENT_KEYS = ("R2_x", "R2_y", "R2_yaw", "err_at_min_m", "regret_m")
 SEP = "‖"
 PER_STAGE_REPORTS = [("collect.md", "01 data collection"), ("encode_cache.md", "02 frozen-encoder cache"),
                      ("wm.md", "03 world model and residual diagnostic"), ("cvae.md", "04 CVAE proposer"),
+                     ("localiser.md", "04 goal localiser (Social-WM+, ours)"),
                      ("train_rl.md", "05 learned baselines' training"),
                      ("eval_final_position.md", "06 closed loop, final position"),
                      ("eval_position_subgoal.md", "06 closed loop, position subgoal"),
@@ -200,10 +201,22 @@ def goal_table(root: Path, abl: dict | None) -> list[str]:
     for goal, name in GOALS.items():
         m = get(goal)
         ours = [m["episodes"], *(rate_cell(m, k) for k in RATES)] if m else not_run(6)
-        rows.append(([name], ours, paper_cells(pn[goal])))
-    return [f"Social-WM, home family, test split. Ours from {source}. Paper: Social-HM3D.", "",
-            compare_table(["goal guidance"], ["episodes", "SR %", "SPL %", "PSC %", "H-Coll %", "timeout %"],
-                          ["SR %", "SPL %", "PSC %", "H-Coll %"], rows), ""]
+        rows.append(([name, "Social-WM"], ours, paper_cells(pn[goal])))
+    plus = []                            # ours, not the paper's: image goals placed on the map (stage 07)
+    for goal in ("final_image", "image_subgoal"):
+        m = read_optional(root / "eval" / goal / "social_wm_plus" / "metrics.json")
+        if m:
+            plus.append(([GOALS[goal], "Social-WM+ (ours)"], [m["episodes"], *(rate_cell(m, k) for k in RATES)],
+                         ["-"] * 4))
+    text = [f"Home family, test split. Social-WM from {source}. Paper: Social-HM3D.", ""]
+    if plus:
+        text += ["Social-WM+ (ours, not in the paper) on image goals: its goal localiser places the goal images on the "
+                 "scene's map (a depth CNN on the RGB view, matched to the walls; docs/method.md, \"Image goals by "
+                 "localisation\") and it plans toward that place as toward a position goal; from "
+                 "`eval/<goal>/social_wm_plus/metrics.json` (stage 07). The paper has no such row.", ""]
+    return text + [compare_table(["goal guidance", "method"], ["episodes", "SR %", "SPL %", "PSC %", "H-Coll %",
+                                                                "timeout %"],
+                                 ["SR %", "SPL %", "PSC %", "H-Coll %"], rows + plus), ""]
 
 
 def _meta_line(meta: dict) -> str:
