@@ -266,6 +266,9 @@ def run(setup, goals, tau: float | None, log=None) -> dict:
     for goal, d in dirs.items():
         # the intervals of metrics.json: `aggregate`'s resampling (1000, seed 0), shared with SR
         out["approach"][goal] = {"social_wm": approach(d, th, ev.subgoal_spacing_m, ev.diag_radii_m)}
+        plus = d.parent / "social_wm_plus"              # ours: the goal images placed on the map, when it ran
+        if (plus / "episodes").is_dir():
+            out["approach"][goal]["social_wm_plus"] = approach(plus, th, ev.subgoal_spacing_m, ev.diag_radii_m)
     if not (ev.diag_states or ev.diag_landscape_episodes or ev.diag_route_states):
         return out
     policy = build_social_wm(sim, setup.encoder, planner_cfg=setup.planner, tau=tau, jpeg_quality=setup.jpeg_quality,
