@@ -113,6 +113,16 @@ def test_social_wm_plus_plans_toward_the_placed_goal_image_never_the_true_goal()
     assert state.ctx.goal_field.distance(state.ctx.goal_xy) < 0.15
     log = policy.episode_log(state)
     assert log["localised_views"].shape == (len(memory), 3) and log["localised_goal"].shape == (2,)
+    # with the recovery, its route candidates follow the placed goal's route, never the reference route
+    from socialwm.planner.config import RecoveryConfig
+    from socialwm.sim.config import RobotConfig
+
+    rec = SocialWMPolicy(World(), FakeEncoder(), FixedProposer(chunks), 2, tau=None, jpeg_quality=None,
+                         position_distance="geodesic", recovery_cfg=RecoveryConfig(), robot_cfg=RobotConfig(),
+                         localiser=GoalLocaliser(TrueDepth(depths), 90.0, 1.0))
+    state = rec.start(dataclasses.replace(ctx, route=np.stack([fake_goal, fake_goal + 1.0])))
+    route = state.recovery.base_route
+    assert np.hypot(*(route[-1] - state.ctx.goal_xy)) < 1e-9 and np.hypot(*(route[0] - spec["start"][:2])) < 1e-9
     # the paper-faithful row (no localiser) keeps eq. 10's image cost on the memory's node images
     plain = SocialWMPolicy(World(), FakeEncoder(), FixedProposer(chunks), 2, tau=None, jpeg_quality=None)
     state = plain.start(dataclasses.replace(ctx, goal_xy=np.asarray(info["goal"])))

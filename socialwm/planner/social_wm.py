@@ -174,7 +174,7 @@ class SocialWMPolicy:
             if state.target != "position":
                 raise ValueError(f"{self.name}: the recovery follows the geodesic distance to a position goal; "
                                  f"goal setting {ctx.goal_setting!r} has none (and no goal localiser places it)")
-            state.recovery = self.recovery.start(ctx)
+            state.recovery = self.recovery.start(state.ctx)      # a localised goal's route, not the reference one
             state.log.update(recovery_mode=[])
         if self.guard is not None:
             from socialwm.sim.scene import scene_of_spec
