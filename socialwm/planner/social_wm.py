@@ -181,9 +181,9 @@ class SocialWMPolicy:
 
             state.guard = self.guard.start(scene_of_spec(ctx.spec).walls)
             state.log.update(guard_refused=[], guard_tracks=[])
-        if "final" in ctx.goal_images:
+        if state.target == "image" and "final" in ctx.goal_images:     # eq. 10's goal latents (not once localised)
             state.z_goal_final = self.encode_images(ctx.goal_images["final"][None])[0]
-        if "nodes" in ctx.goal_images:
+        if state.target == "image" and "nodes" in ctx.goal_images:
             state.z_nodes = self.encode_images(ctx.goal_images["nodes"])
         return state
 
