@@ -135,8 +135,6 @@ def episode_seed(cfg: CollectConfig, split: str, episode_id: int) -> int:
 
 def run_episode(env, policy: BehaviourPolicy, seed: int, scene_index: int, max_steps: int, jpeg_quality: int):
     """Roll one collection episode; returns a dict of per-frame arrays and episode fields."""
-    import cv2
-
     obs, info = env.reset(seed=seed, options={"scene_index": scene_index})
     policy.reset()
     geodesic_m = float(info["route_length_m"])  # string-pulled shortest path: SPL's l
@@ -154,8 +152,7 @@ def run_episode(env, policy: BehaviourPolicy, seed: int, scene_index: int, max_s
         humans.append(info["humans"])
         if terminated or truncated:
             break
-    params = [int(cv2.IMWRITE_JPEG_QUALITY), jpeg_quality]
-    jpegs = [cv2.imencode(".jpg", f[:, :, ::-1], params)[1].reshape(-1) for f in frames]
+    jpegs = [io.encode_jpeg(f, jpeg_quality) for f in frames]
     return dict(
         jpegs=jpegs,
         robot=np.asarray(poses, np.float32),
@@ -316,13 +313,10 @@ def read_shard_meta(collect_dir: str | Path) -> list[dict[str, Any]]:
 
 def decode_jpeg_rgb(jpeg: np.ndarray, frame_offsets: np.ndarray, i: int, where: str = "") -> np.ndarray:
     """Frame i of a shard's concatenated JPEG bytes -> (H, W, 3) uint8 RGB."""
-    import cv2
-
-    buf = jpeg[frame_offsets[i]:frame_offsets[i + 1]]
-    bgr = cv2.imdecode(buf, cv2.IMREAD_COLOR) if buf.size else None
-    if bgr is None:
+    rgb = io.decode_jpeg(jpeg[frame_offsets[i]:frame_offsets[i + 1]])
+    if rgb is None:
         raise io.artifact_error(where, f"frame {i} is not a decodable JPEG", "collect")
-    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+    return rgb
 
 
 def load_episode(shard_path: str | Path, e: int) -> dict[str, np.ndarray]:

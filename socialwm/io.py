@@ -152,6 +152,30 @@ def load_npy(path: str | Path, what: str, stage: str | None = None, shape: tuple
     return arr
 
 
+def encode_jpeg(rgb: np.ndarray, quality: int) -> np.ndarray:
+    """(H, W, 3) uint8 RGB -> its JPEG file bytes as a flat uint8 array, at `quality` (0-100)."""
+    import cv2
+
+    ok, buf = cv2.imencode(".jpg", np.ascontiguousarray(rgb[..., ::-1]), [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    if not ok:
+        raise ValueError(f"JPEG encoding failed for an image of shape {rgb.shape}")
+    return buf.reshape(-1)
+
+
+def decode_jpeg(buf: np.ndarray) -> np.ndarray | None:
+    """JPEG file bytes (flat uint8) -> (H, W, 3) uint8 RGB, or None when they do not decode."""
+    import cv2
+
+    bgr = cv2.imdecode(buf, cv2.IMREAD_COLOR) if buf.size else None
+    return None if bgr is None else cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+
+
+def jpeg_round_trip(rgb: np.ndarray, quality: int) -> np.ndarray:
+    """The image as it reads back from a JPEG at `quality`: what the collected dataset stores, and so what the
+    planner and the goal localiser must see of any other view (goal images, live frames)."""
+    return decode_jpeg(encode_jpeg(rgb, quality))
+
+
 def sha256_file(path: str | Path, chunk: int = 1 << 20) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as fh:

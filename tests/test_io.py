@@ -106,3 +106,20 @@ def test_a_second_holder_is_refused_with_the_first_ones_pid_and_a_dead_ones_lock
     fh = lock.acquire(tmp_path, "collect")           # the kernel dropped the dead holder's lock
     assert f'"pid": {os.getpid()}' in (tmp_path / ".lock").read_text()
     lock.release(fh)
+
+
+def test_jpeg_helpers_round_trip_an_image_and_refuse_garbage():
+    """The one JPEG codec of the package: RGB in, RGB out (channel order kept: a red image stays red), the bytes
+    decode to what jpeg_round_trip returns, and bytes that are no JPEG give None rather than an image."""
+    img = np.zeros((24, 32, 3), np.uint8)
+    img[..., 0] = 200                                    # red
+    img[8:16, 8:24] = (20, 40, 220)                      # a blue block
+    buf = io.encode_jpeg(img, 95)
+    assert buf.dtype == np.uint8 and buf.ndim == 1 and buf[:2].tolist() == [0xFF, 0xD8]   # the JPEG marker
+    back = io.decode_jpeg(buf)
+    assert back.shape == img.shape and np.abs(back.astype(int) - img).mean() <= 6    # chroma subsampling blurs edges
+    assert back[2, 2, 0] > 180 and back[2, 2, 2] < 30 and back[12, 16, 2] > 180
+    np.testing.assert_array_equal(io.jpeg_round_trip(img, 95), back)
+    assert np.abs(io.jpeg_round_trip(img, 20).astype(int) - img).sum() > np.abs(back.astype(int) - img).sum()
+    assert io.decode_jpeg(np.frombuffer(b"not a jpeg", np.uint8)) is None
+    assert io.decode_jpeg(np.zeros(0, np.uint8)) is None

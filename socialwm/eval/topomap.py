@@ -21,6 +21,8 @@ import math
 
 import numpy as np
 
+from socialwm.io import jpeg_round_trip
+
 
 class TopologicalMemory:
     """node_poses (N, 3): x_m, y_m, yaw_rad of each node; arc_m (N,): node arc length [m] from
@@ -115,12 +117,8 @@ def render_views(poses: np.ndarray, scene, cam_cfg, family: str | None = None, j
                                  no_humans, no_rgb, style, appearance=appearance)
         out[k] = rgb
     if jpeg_quality is not None:
-        import cv2
-
         for k in range(len(out)):
-            bgr = np.ascontiguousarray(out[k, ..., ::-1])
-            ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)])
-            out[k] = cv2.imdecode(buf, cv2.IMREAD_COLOR)[..., ::-1]
+            out[k] = jpeg_round_trip(out[k], jpeg_quality)
     return out
 
 

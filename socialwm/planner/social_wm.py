@@ -29,7 +29,6 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any, Callable, Protocol
 
-import cv2
 import numpy as np
 import torch
 
@@ -37,6 +36,7 @@ from socialwm.cvae.model import CVAEProposer, load_cvae
 from socialwm.diffusion.model import DiffusionProposer, load_diffusion
 from socialwm.eval.goals import BY_NAME as GOAL_SETTINGS
 from socialwm.eval.policy import EpisodeContext
+from socialwm.io import jpeg_round_trip
 from socialwm.planner.cem import CEMProposer
 from socialwm.planner.config import CEMConfig
 from socialwm.planner.imagine import imagine_candidates
@@ -149,11 +149,7 @@ class SocialWMPolicy:
 
     # ---- latents -----------------------------------------------------------------------------
     def _jpeg(self, rgb: np.ndarray) -> np.ndarray:
-        if self.jpeg_quality is None:
-            return rgb
-        ok, buf = cv2.imencode(".jpg", np.ascontiguousarray(rgb[..., ::-1]),
-                               [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
-        return cv2.imdecode(buf, cv2.IMREAD_COLOR)[..., ::-1] if ok else rgb
+        return rgb if self.jpeg_quality is None else jpeg_round_trip(rgb, self.jpeg_quality)
 
     @torch.inference_mode()
     def encode_images(self, images) -> torch.Tensor:
