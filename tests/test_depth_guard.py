@@ -47,6 +47,17 @@ def test_a_pedestrian_in_view_is_found_at_its_centre_and_walls_are_not_pedestria
     assert np.hypot(gs.tracks[0].x - 2.0, gs.tracks[0].y - 0.5) < 0.1
 
 
+def test_a_pedestrian_off_the_cameras_axis_is_found_at_its_centre_not_toward_the_views_edge():
+    import math
+
+    g, walls, pose = guard(), room(), np.array([0.0, 0.0, 0.0])
+    for r, bearing in ((0.63, -25.0), (1.5, 30.0), (0.8, 40.0), (2.0, -10.0)):
+        p = r * np.array([math.cos(math.radians(bearing)), math.sin(math.radians(bearing))])
+        gs = g.start(walls)
+        g.sense(gs, 0, pose, p[None])
+        assert len(gs.tracks) == 1 and np.hypot(gs.tracks[0].x - p[0], gs.tracks[0].y - p[1]) < 0.05, (r, bearing)
+
+
 def test_a_pedestrian_behind_a_wall_or_outside_the_field_of_view_is_not_seen():
     g, pose = guard(), np.array([0.0, 0.0, 0.0])
     gs = g.start(room(inner_wall=True))

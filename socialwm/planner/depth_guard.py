@@ -8,9 +8,9 @@ its row), and it knows the scene's map, so it can tell what is not a wall.
 
 What. Every step the camera's depth row (`socialwm.sim.render.depth_scan`, the rays the learned baselines see)
 is compared with the same rays cast on the map's walls alone: a run of rays that stops well short of the wall
-is a pedestrian, at the nearest ray's hit point plus one pedestrian radius along it. Detections are matched to
-the remembered tracks (nearest within `guard_assoc_m`), whose velocity follows the matched positions; a track
-lives `guard_memory_steps` steps after its last detection, moving on its velocity for at most
+is a pedestrian, at the hit point of its ray of least range plus one pedestrian radius along it. Detections are
+matched to the remembered tracks (nearest within `guard_assoc_m`), whose velocity follows the matched positions; a
+track lives `guard_memory_steps` steps after its last detection, moving on its velocity for at most
 `GUARD_COAST_STEPS` of them, and is dropped sooner when the camera looks where it should be and sees past it.
 A candidate chunk is refused when, at one of its steps, it brings the robot within `guard_distance_m` of a
 track's predicted position and nearer to it than standing still would; standing is never refused (our
@@ -83,7 +83,8 @@ class DepthGuard:
             end = r
             while end + 1 < n and hit[end + 1]:
                 end += 1
-            k = r + int(np.argmin(depth[r:end + 1]))        # the ray nearest the cylinder's axis
+            rng = depth[r:end + 1] * np.sqrt(1.0 + self.xc[r:end + 1] ** 2)   # range along each ray
+            k = r + int(np.argmin(rng))                      # the ray nearest the cylinder's axis
             z, xc = float(depth[k]), float(self.xc[k])
             dx, dy = c + s * xc, s - c * xc                  # the ray per metre of depth (socialwm.sim.render)
             norm = math.hypot(dx, dy)
