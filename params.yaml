@@ -286,6 +286,9 @@ eval:                      # stages 06 / 07: closed loop, no keep-out gate (docs
     guard_distance_m: 0.7  # ... within this centre distance (the collection's keep-out gate) ...
     guard_memory_steps: 8  # ... seen in the last this many steps ...
     guard_assoc_m: 0.6     # ... a detection this near a remembered one's predicted position is the same pedestrian
+    personal_space_m: 0.0  # > 0: a robot that would stand with a pedestrian the depth camera saw within this distance
+                           #   turns to look, then walks out of it (and near them takes no step outside its view;
+                           #   docs/method.md, "Social-WM+"); 0 = it stands and waits
   # image-goal diagnostics (stage 07 -> eval_image/diagnostics.json; docs/metrics.md)
   diag_radii_m: [0.5, 1.0]         # closest-approach SR radii (the headline SR stays at sim.episode.success_radius_m)
   diag_landscape_episodes: 1       # routes whose goal + diag_landscape_nodes nodes get a cost landscape (0 = none)

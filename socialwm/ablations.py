@@ -14,8 +14,9 @@
   calibration rule on the same validation chunks, every candidate admitted, the other fallback. What
   the safety evaluation costs in time (steps per geodesic metre) against what it buys in collisions.
 - ``yield`` (ours, no paper table; not in the default ``ablations.run``): Social-WM+ with each yield move
-  (``eval.recovery.yield_move``: the fixed back-off primitives, turn and walk) on ``final_position`` (home),
-  each row with its paired differences in SR, H-Coll and PSC against the params row on the same episodes.
+  (``eval.recovery.yield_move``: the fixed back-off primitives, turn and walk), its depth guard toggled and its
+  give-way toggled (``eval.recovery.personal_space_m``) on ``final_position`` (home), each row with its paired
+  differences in SR, H-Coll and PSC against the params row on the same episodes.
 
 Layout (docs/artifacts.md):
     artifacts/<p>/ablations/<name>.json        {row name as the paper writes it: metrics}
@@ -251,7 +252,8 @@ def admission_rows(cfg: AblationsConfig, setup: EvalSetup, tau: dict, out_dir: P
 
 def yield_rows(cfg: AblationsConfig, setup: EvalSetup, tau: dict, out_dir: Path) -> tuple[dict, dict]:
     """Social-WM+ with each yield move on the home `final_position` episodes, and the params' move with the depth
-    guard toggled; the params row is stage 06's run (its logs reused), the other move's row backs off for at least
+    guard toggled and with the give-way toggled (`personal_space_m`: off, or the metric's personal space); the
+    params row is stage 06's run (its logs reused), the other move's row backs off for at least
     TURN_AND_WALK_BACKOFF_STEPS when it turns and walks. Each row carries `steps_per_m` and, but the params row,
     `paired` (SR, H-Coll, PSC: mean difference to the params row over the episodes both played, with its 95%
     paired bootstrap interval)."""
@@ -277,6 +279,11 @@ def yield_rows(cfg: AblationsConfig, setup: EvalSetup, tau: dict, out_dir: Path)
     rec = dataclasses.replace(ev.recovery, depth_guard=not ev.recovery.depth_guard)
     specs[f"{YIELD_LABELS[own]}, {guard}"] = (MethodSpec(f"{base.name}_guard_{int(rec.depth_guard)}",
                                                          dict(base.kwargs, recovery_cfg=rec)), rec)
+    space = 0.0 if ev.recovery.personal_space_m > 0 else sim.episode.personal_space_m  # the give-way, toggled
+    rec = dataclasses.replace(ev.recovery, personal_space_m=space)
+    label = f"gives way at {space:g} m" if space > 0 else "no give-way"
+    specs[f"{YIELD_LABELS[own]}, {label}"] = (MethodSpec(f"{base.name}_give_way_{int(space > 0)}",
+                                                         dict(base.kwargs, recovery_cfg=rec)), rec)
     episodes = episodes_for(setup, "home", ADMISSION_GOAL)
     episodes = episodes[:cfg.yield_episodes] if cfg.yield_episodes else episodes
     reuse = [setup.artifacts / "eval" / ADMISSION_GOAL / YIELD_METHOD]
@@ -287,7 +294,7 @@ def yield_rows(cfg: AblationsConfig, setup: EvalSetup, tau: dict, out_dir: Path)
                      ev.workers, setup.planner.num_threads, ev.progress, thresholds(sim), reuse_from=reuse,
                      batch_episodes=ev.batch_episodes)
         rows[row] = dict(m, yield_move=rec.yield_move, backoff_steps=rec.backoff_steps, depth_guard=rec.depth_guard,
-                         steps_per_m=steps_per_metre(run_dir))
+                         personal_space_m=rec.personal_space_m, steps_per_m=steps_per_metre(run_dir))
         if first is None:
             first = run_dir
         else:

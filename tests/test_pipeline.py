@@ -108,8 +108,8 @@ def test_the_admission_ablation_runs_on_demand_on_a_finished_chain(chain, tmp_pa
 
 def test_the_yield_ablation_runs_on_demand_and_pairs_each_move_with_the_params_row(chain, tmp_path):
     """`make ablation NAME=yield` on a copy of the finished chain: Social-WM+ with each yield move, the params row
-    is stage 06's run, the other move and the params' move with its depth guard toggled their own, with paired
-    differences over the same episodes; ablations.md shows it."""
+    is stage 06's run, the other move and the params' move with its depth guard or its give-way toggled their own,
+    with paired differences over the same episodes; ablations.md shows it."""
     tmp, _, _ = chain
     for sub in ("artifacts", "reports"):
         shutil.copytree(tmp / sub, tmp_path / sub)
@@ -118,7 +118,8 @@ def test_the_yield_ablation_runs_on_demand_and_pairs_each_move_with_the_params_r
                 f"REPORTS={tmp_path / 'reports'}")
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
     rows = json.loads((a / "ablations" / "yield.json").read_text())
-    assert set(rows) == {"back-off primitives (params)", "turn and walk", "back-off primitives, no depth guard"}
+    assert set(rows) == {"back-off primitives (params)", "turn and walk", "back-off primitives, no depth guard",
+                         "back-off primitives, gives way at 1 m"}
     stage06 = json.loads((a / "eval" / "final_position" / "social_wm_plus" / "metrics.json").read_text())
     own, other = rows["back-off primitives (params)"], rows["turn and walk"]
     assert own["run_hash"] == stage06["run_hash"] and own["SR"] == stage06["SR"] and "paired" not in own
@@ -126,10 +127,13 @@ def test_the_yield_ablation_runs_on_demand_and_pairs_each_move_with_the_params_r
     assert other["backoff_steps"] >= 12 and own["backoff_steps"] == 6
     unguarded = rows["back-off primitives, no depth guard"]             # the test profile's params guard
     assert own["depth_guard"] and not unguarded["depth_guard"] and unguarded["run_hash"] != own["run_hash"]
+    giving = rows["back-off primitives, gives way at 1 m"]               # the test profile's params stand
+    assert own["personal_space_m"] == 0 and giving["personal_space_m"] == 1.0 and giving["run_hash"] != own["run_hash"]
     for key, d in other["paired"].items():
         assert key in ("SR", "H-Coll", "PSC") and d["episodes"] == 3 and d["ci95"][0] <= d["diff"] <= d["ci95"][1]
     report = (tmp_path / "reports" / "test" / "ablations.md").read_text()
     assert "How Social-WM+ yields" in report and "turn and walk" in report and "no depth guard" in report
+    assert "gives way at 1 m" in report
 
 
 def test_up_to_date_chain_reruns_nothing(chain):

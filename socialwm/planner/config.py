@@ -123,7 +123,10 @@ class RecoveryConfig:
     route_candidates: score the map route follower's chunk (full and half speed) beside the proposer's
     while planning normally; depth_guard: refuse the candidates that walk within guard_distance_m of a
     pedestrian the depth camera saw in the last guard_memory_steps steps (detections matched to the memory
-    within guard_assoc_m; socialwm.planner.depth_guard)."""
+    within guard_assoc_m; socialwm.planner.depth_guard); personal_space_m: a robot that would stand with a
+    pedestrian the depth camera saw within this distance gives way instead, turning to look, then walking out of
+    it, and near them takes no step outside the camera's view (socialwm.planner.give_way; it reads the depth
+    guard's memory, also when depth_guard is off; 0 = never)."""
 
     window_steps: int = field(default=40, metadata={"min": 2, "max": 10000})
     min_progress_m: float = field(default=0.3, metadata={"min": 0.0, "max": 100.0})
@@ -143,6 +146,7 @@ class RecoveryConfig:
     guard_distance_m: float = field(default=0.7, metadata={"min": 0.0, "max": 5.0})
     guard_memory_steps: int = field(default=8, metadata={"min": 0, "max": 1000})
     guard_assoc_m: float = field(default=0.6, metadata={"min": 0.01, "max": 5.0})
+    personal_space_m: float = field(default=0.0, metadata={"min": 0.0, "max": 5.0})
 
     def __post_init__(self):
         check_bounds(self)

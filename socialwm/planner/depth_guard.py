@@ -41,6 +41,7 @@ class Track:
     vx: float = 0.0
     vy: float = 0.0
     seen: int = 0            # the step of its last detection
+    edge: int = 0            # that detection touched the view's left (+1) or right (-1) edge: it may stand farther out
 
 
 @dataclass
@@ -55,6 +56,7 @@ class DepthGuard:
     field of view, the pedestrians' radius and the step length from the simulator's config."""
 
     def __init__(self, cfg, sim_cfg, rays: int = 64, max_depth_m: float = 10.0):
+        self.refuse = bool(cfg.depth_guard)      # False: the memory only (personal_space_m's give-way reads it)
         self.distance_m = float(cfg.guard_distance_m)
         self.memory_steps = int(cfg.guard_memory_steps)
         self.assoc_m = float(cfg.guard_assoc_m)
@@ -68,9 +70,10 @@ class DepthGuard:
         return GuardState(np.asarray(walls, np.float64))
 
     # ---- perception -------------------------------------------------------------------------------------
-    def detect(self, walls, pose, depth: np.ndarray) -> list[tuple[float, float]]:
-        """World (x, y) of the pedestrians in one depth row (R,) taken at `pose`: the runs of rays that stop
-        GUARD_HIT_MARGIN_M short of the map's walls."""
+    def detect(self, walls, pose, depth: np.ndarray) -> list[tuple[float, float, int]]:
+        """World (x, y, edge) of the pedestrians in one depth row (R,) taken at `pose`: the runs of rays that stop
+        GUARD_HIT_MARGIN_M short of the map's walls; edge +1 / -1 when the run starts at the leftmost / ends at the
+        rightmost ray (the pedestrian is cut by the view's edge), else 0."""
         walls_only = depth_scan(walls, pose, np.zeros((0, 2)), self.xc, self.max_m, self.radius_m)
         hit = np.asarray(depth, np.float64) < walls_only - GUARD_HIT_MARGIN_M
         x, y, th = float(pose[0]), float(pose[1]), float(pose[2])
@@ -88,7 +91,8 @@ class DepthGuard:
             z, xc = float(depth[k]), float(self.xc[k])
             dx, dy = c + s * xc, s - c * xc                  # the ray per metre of depth (socialwm.sim.render)
             norm = math.hypot(dx, dy)
-            out.append((x + z * dx + self.radius_m * dx / norm, y + z * dy + self.radius_m * dy / norm))
+            edge = 1 if r == 0 else -1 if end == n - 1 else 0
+            out.append((x + z * dx + self.radius_m * dx / norm, y + z * dy + self.radius_m * dy / norm, edge))
             r = end + 1
         return out
 
@@ -108,14 +112,14 @@ class DepthGuard:
         dets = self.detect(gs.walls, pose, depth)
         tracks = [(t, *self._position(t, step)) for t in gs.tracks]   # predicted where they should be now
         used, gone = set(), set()                            # indices into tracks (= the old gs.tracks)
-        for dx_, dy_ in dets:
+        for dx_, dy_, edge in dets:
             best, best_d = None, self.assoc_m
             for j, (_t, px, py) in enumerate(tracks):
                 d = math.hypot(dx_ - px, dy_ - py)
                 if j not in used and d < best_d:
                     best, best_d = j, d
             if best is None:
-                gs.tracks.append(Track(dx_, dy_, seen=step))
+                gs.tracks.append(Track(dx_, dy_, seen=step, edge=edge))
                 continue
             used.add(best)
             t = tracks[best][0]
@@ -125,7 +129,7 @@ class DepthGuard:
             if sp > GUARD_MAX_SPEED:
                 vx, vy = vx * GUARD_MAX_SPEED / sp, vy * GUARD_MAX_SPEED / sp
             t.vx, t.vy = 0.5 * (t.vx + vx), 0.5 * (t.vy + vy)
-            t.x, t.y, t.seen = dx_, dy_, step
+            t.x, t.y, t.seen, t.edge = dx_, dy_, step, edge
         x, y, th = float(pose[0]), float(pose[1]), float(pose[2])
         for j, (t, px, py) in enumerate(tracks):
             if j in used:
@@ -142,6 +146,15 @@ class DepthGuard:
                     gone.add(j)
         gs.tracks = [t for j, t in enumerate(gs.tracks) if j not in gone]    # new tracks come after the old
         gs.step = step
+
+    def edges(self, gs: GuardState) -> np.ndarray:
+        """(J,) int: each remembered pedestrian's `Track.edge`."""
+        return np.array([t.edge for t in gs.tracks], np.int64)
+
+    def predicted(self, gs: GuardState, horizon: int) -> np.ndarray:
+        """(J, horizon + 1, 2) each remembered pedestrian's predicted position now and after each of the next steps."""
+        return np.array([[self._position(t, gs.step + i) for i in range(horizon + 1)] for t in gs.tracks],
+                        np.float64).reshape(-1, horizon + 1, 2)
 
     # ---- the guard --------------------------------------------------------------------------------------
     def refused(self, gs: GuardState, pose, chunks: torch.Tensor) -> torch.Tensor:

@@ -39,6 +39,14 @@ from socialwm.eval.policy import EpisodeContext
 from socialwm.io import jpeg_round_trip
 from socialwm.planner.cem import CEMProposer
 from socialwm.planner.config import CEMConfig
+from socialwm.planner.give_way import (
+    BLIND_MARGIN_M,
+    STAND_M,
+    give_way_action,
+    in_view,
+    pedestrian_near,
+    with_edge_hypotheses,
+)
 from socialwm.planner.imagine import imagine_candidates
 from socialwm.planner.recovery import BACKOFF, HOLD, Recovery
 from socialwm.planner.select import choose, image_cost, position_cost, safety_cost
@@ -133,6 +141,9 @@ class SocialWMPolicy:
                 raise ValueError("the recovery's route and yield chunks need the robot's config (robot_cfg)")
             self.recovery = Recovery(recovery_cfg, robot_cfg, wm.cfg.horizon_len)
         self.guard = guard                     # socialwm.planner.depth_guard.DepthGuard (social_wm_plus, optional)
+        self._give_way_m = 0.0 if recovery_cfg is None else float(recovery_cfg.personal_space_m)
+        if self._give_way_m > 0 and guard is None:
+            raise ValueError("personal_space_m's give-way reads the depth camera's memory of pedestrians (guard)")
         self.localiser = localiser             # socialwm.localiser.goal.GoalLocaliser (social_wm_plus, image goals)
 
     def use_rollout_runtime(self, runtime: str) -> "SocialWMPolicy":
@@ -176,7 +187,9 @@ class SocialWMPolicy:
             from socialwm.sim.scene import scene_of_spec
 
             state.guard = self.guard.start(scene_of_spec(ctx.spec).walls)
-            state.log.update(guard_refused=[], guard_tracks=[])
+            state.log.update(guard_tracks=[], **({"guard_refused": []} if self.guard.refuse else {}))
+        if self._give_way_m > 0:
+            state.log.update(give_way=[])
         if state.target == "image" and "final" in ctx.goal_images:     # eq. 10's goal latents (not once localised)
             state.z_goal_final = self.encode_images(ctx.goal_images["final"][None])[0]
         if state.target == "image" and "nodes" in ctx.goal_images:
@@ -232,7 +245,7 @@ class SocialWMPolicy:
     def episode_log(self, state: EpisodeState | None = None) -> dict:
         log = (state or self.state).log
         floats = ("c_safe_selected", "localised_goal", "localised_goals", "localised_views", "localise_s")
-        return {k: np.asarray(v, np.float32 if k in floats else np.int32 if k != "fallback" else bool)
+        return {k: np.asarray(v, np.float32 if k in floats else np.int32 if k not in ("fallback", "give_way") else bool)
                 for k, v in log.items()}
 
     def _task_cost(self, state: EpisodeState, pose, chunks, z_future):
@@ -313,7 +326,7 @@ class SocialWMPolicy:
                 selectable = self.recovery.selectable(s.recovery, k_proposed).to(cost.device)
                 cost, c_choice = torch.where(selectable, cost, inf), torch.where(selectable, c_choice, inf)
             refused = None
-            if s.guard is not None:                          # walking into a pedestrian the camera saw
+            if s.guard is not None and self.guard.refuse:    # walking into a pedestrian the camera saw
                 refused = self.guard.refused(s.guard, pose, chunks[i]).to(c_choice.device)
                 c_choice = torch.where(refused, torch.full_like(c_choice, float("inf")), c_choice)
             index, admissible = choose(c_choice, cost, self.tau, self.fallback)
@@ -324,6 +337,21 @@ class SocialWMPolicy:
     def plan(self, obs: dict) -> dict:
         """The plan of `reset`'s episode (`plan_batch` at B = 1)."""
         return self.plan_batch([self.state], [obs])[0]
+
+    def _give_way(self, s: EpisodeState, pose, action: np.ndarray) -> tuple[np.ndarray, bool]:
+        """The action to take instead of `action` near the pedestrians the depth camera remembers
+        (socialwm.planner.give_way): its translation dropped when it leaves the camera's view with one of them
+        within personal_space_m + BLIND_MARGIN_M, and the give-way move when the robot would then stand with one
+        within personal_space_m. Returns (action, whether it gives way)."""
+        ped = with_edge_hypotheses(pose, self.guard.predicted(s.guard, self.recovery.horizon),
+                                   self.guard.edges(s.guard))
+        if not in_view(action, self.guard.hfov) and pedestrian_near(pose, ped, self._give_way_m + BLIND_MARGIN_M):
+            action = np.array([0.0, 0.0, action[2]])                     # no blind step beside people
+        if float(np.hypot(action[0], action[1])) >= STAND_M:
+            return action, False
+        move = give_way_action(pose, ped, s.ctx.nav_grid, self.recovery.robot_cfg, self.recovery.horizon,
+                               self._give_way_m, self.guard.hfov, self.guard.distance_m)
+        return (action, False) if move is None else (move, True)
 
     def act_batch(self, states: list[EpisodeState], obs: list[dict], infos: list[dict]) -> list[np.ndarray]:
         """The nominal actions (fwd_m, lat_m, yaw_rad) of B episodes stepped together (infos: the depth
@@ -339,6 +367,9 @@ class SocialWMPolicy:
             rs = s.recovery
             hold = rs is not None and rs.mode == HOLD           # stand still: let whoever held the passage pass
             action = np.zeros(3) if index is None or hold else plan["chunks"][index, 0].double().cpu().numpy()
+            if self._give_way_m > 0:                            # within a pedestrian's personal space
+                action, gave_way = self._give_way(s, o["pose"], action)
+                s.log["give_way"].append(gave_way)
             s.a_hist.append(action.astype(np.float32))
             s.a_hist = s.a_hist[-self.history_len:]
             s.log["c_safe_selected"].append(float(plan["c_safe"][index]) if index is not None else float("nan"))
@@ -346,7 +377,8 @@ class SocialWMPolicy:
             s.log["fallback"].append(index is None or not bool(plan["admissible"][index]))
             s.log["subgoal_index"].append(int(plan["node"]))
             if s.guard is not None:
-                s.log["guard_refused"].append(int(plan["refused"].sum()))
+                if self.guard.refuse:
+                    s.log["guard_refused"].append(int(plan["refused"].sum()))
                 s.log["guard_tracks"].append(len(s.guard.tracks))
             if rs is not None:
                 s.log["recovery_mode"].append(rs.mode)
@@ -384,7 +416,8 @@ def build_social_wm(sim_cfg, encoder_cfg, wm_path: str, cvae_path: str, planner_
     chunks = PROPOSERS[proposer](wm, planner_cfg, device, dict(cvae_path=cvae_path, cem_cfg=cem_cfg,
                                                                diffusion_path=diffusion_path))
     encoder = make_encoder(dataclasses.replace(encoder_cfg, device=device))
-    guard = DepthGuard(recovery_cfg, sim_cfg) if recovery_cfg is not None and recovery_cfg.depth_guard else None
+    guard = DepthGuard(recovery_cfg, sim_cfg) if recovery_cfg is not None and (
+        recovery_cfg.depth_guard or recovery_cfg.personal_space_m > 0) else None
     localiser = None
     if localiser_path is not None:
         from socialwm.localiser.goal import GoalLocaliser

@@ -61,7 +61,7 @@ def recovery_line(run_dir) -> str:
     """What the social_wm_plus row's recovery did, read from its episode logs (recovery_mode per step)."""
     from socialwm.planner.recovery import BACKOFF, HOLD
 
-    modes, refused, n_adm = [], [], []
+    modes, refused, n_adm, gave = [], [], [], []
     for path in sorted(Path(run_dir, "episodes").glob("*.npz")):
         with np.load(path, allow_pickle=False) as z:
             if "recovery_mode" in z.files:
@@ -69,6 +69,8 @@ def recovery_line(run_dir) -> str:
             if "guard_refused" in z.files:
                 refused.append(z["guard_refused"])
                 n_adm.append(z["n_admissible"])
+            if "give_way" in z.files:
+                gave.append(z["give_way"])
     if not modes:
         return "Social-WM+ (ours): no recovery log in its episodes."
     steps = np.concatenate(modes)
@@ -79,7 +81,12 @@ def recovery_line(run_dir) -> str:
         ref, adm = np.concatenate(refused), np.concatenate(n_adm)
         guard = (f"; its depth guard refused a candidate on {100 * np.mean(ref > 0):.1f}% of the steps, and on "
                  f"{100 * np.mean((ref > 0) & (adm == 0)):.1f}% none was left admissible after it (the robot waited)")
-    parts = "route candidates, yield, replan" + (", depth guard" if refused else "")
+    if gave:
+        g = np.concatenate(gave)
+        episodes = 100 * np.mean([bool(x.any()) for x in gave])
+        guard += (f"; it gave way to a pedestrian within its personal space (turning to look, then walking out of "
+                  f"it) on {100 * np.mean(g):.1f}% of the steps, in {episodes:.0f}% of the episodes")
+    parts = "route candidates, yield, replan" + (", depth guard" if refused else "") + (", give way" if gave else "")
     return (f"Social-WM+ (ours: {parts}): its no-progress detector fired in {100 * fired:.0f}% of the "
             f"{len(modes)} episodes; {backed:.1f}% of its steps backed off and {held:.1f}% held still for a "
             f"pedestrian to pass{guard} (docs/method.md, \"Social-WM+\").")

@@ -301,18 +301,20 @@ def yield_table(root: Path, abl: dict | None) -> list[str]:
         return _on_demand_not_run(root, "yield")
     rows = []
     for name, m in abl["rows"].items():
-        guard = m.get("depth_guard")
+        guard, space = m.get("depth_guard"), m.get("personal_space_m")
         rows.append([name, m.get("backoff_steps", "-"), "-" if guard is None else ("yes" if guard else "no"),
-                     m["episodes"],
+                     "-" if space is None else (f"{space:g} m" if space > 0 else "no"), m["episodes"],
                      *(rate_cell(m, k) for k in ("SR", "H-Coll", "timeout", "PSC")), _steps_per_m_cell(m),
                      *(_paired_cell(m, k) for k in ("SR", "H-Coll", "PSC"))])
     lines = [f"Social-WM+ on the fixed home test episodes ({_meta_line(abl['meta'])}): how it yields when the "
              "no-progress detector fires, the fixed back-off primitives against turning toward a free map point "
              "beside or behind the blocked way and walking to it, and the params' move with its depth guard (it "
-             "refuses the candidates that walk into a pedestrian the depth camera saw) toggled (docs/method.md, "
-             "\"Social-WM+\"). Not in the paper.", ""]
-    lines += [md_table(["yield move", "backoff steps", "depth guard", "episodes", "SR %", "H-Coll %", "timeout %",
-                        "PSC %", "steps / m", "paired: SR points", "paired: H-Coll points", "paired: PSC points"],
+             "refuses the candidates that walk into a pedestrian the depth camera saw) toggled and with its give-way "
+             "(a robot that would stand within a pedestrian's personal space turns to look, then walks out of it) "
+             "toggled (docs/method.md, \"Social-WM+\"). Not in the paper.", ""]
+    lines += [md_table(["yield move", "backoff steps", "depth guard", "give way", "episodes", "SR %", "H-Coll %",
+                        "timeout %", "PSC %", "steps / m", "paired: SR points", "paired: H-Coll points",
+                        "paired: PSC points"],
                        rows), ""]
     return lines + _meta_notes(abl["meta"])
 

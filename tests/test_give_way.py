@@ -1,0 +1,179 @@
+"""The social_wm_plus row's give-way (socialwm.planner.give_way): a robot that would stand within a pedestrian's
+personal space turns until it looks where it goes, then walks out of it, clear of walls and other people; near
+pedestrians it takes no step outside the camera's view."""
+import math
+
+import numpy as np
+import torch
+from test_depth_guard import BACK, STAND, chunks
+from test_planner import FakeEncoder, LineWorld  # the planner tests' stand-ins (M = 1 token)
+
+from socialwm.eval.policy import EpisodeContext
+from socialwm.planner.config import RecoveryConfig
+from socialwm.planner.depth_guard import DepthGuard
+from socialwm.planner.give_way import GIVE_WAY_SPEED, give_way_action, give_way_direction, in_view, with_edge_hypotheses
+from socialwm.planner.recovery import integrate_pose
+from socialwm.planner.social_wm import SocialWMPolicy
+from socialwm.sim import geodesic as G
+from socialwm.sim.config import RobotConfig, SimConfig
+from socialwm.sim.floorplan import boxes_to_segments
+
+GREY = (200, 200, 200)
+H, HFOV, KEEP = 4, math.radians(90.0), 0.7
+ROBOT = RobotConfig()
+
+
+def grid_of(extra_boxes=()):
+    """The robot's NavGrid of a 10 x 10 m room around the origin with `extra_boxes` (x0, y0, x1, y1) inside."""
+    boxes = [(-5.1, -5.1, 5.1, -5.0), (-5.1, 5.0, 5.1, 5.1), (-5.1, -5.0, -5.0, 5.0), (5.0, -5.0, 5.1, 5.0),
+             *extra_boxes]
+    walls, _, _, polygons = boxes_to_segments([(*b, 0, GREY) for b in boxes])
+    return G.build_grid(walls, polygons, (-5.2, -5.2, 5.2, 5.2), ROBOT.radius_m, 0.1)
+
+
+def standing(xy):
+    """(J, H + 1, 2) pedestrians standing at xy (J, 2)."""
+    return np.repeat(np.asarray(xy, np.float64)[:, None], H + 1, axis=1)
+
+
+def give_way_until_clear(pose, ped_xy, grid, steps=40):
+    """Apply the give-way action until it returns None; the poses it passed through and its actions."""
+    poses, actions = [np.asarray(pose, np.float64)], []
+    for _ in range(steps):
+        a = give_way_action(poses[-1], standing(ped_xy), grid, ROBOT, H, 1.0, HFOV, KEEP)
+        if a is None:
+            break
+        actions.append(a)
+        poses.append(np.array(integrate_pose(poses[-1], a)))
+    return np.stack(poses), actions
+
+
+def test_no_pedestrian_within_personal_space_no_give_way():
+    grid = grid_of()
+    assert give_way_action([0, 0, 0], standing([[1.2, 0.0]]), grid, ROBOT, H, 1.0, HFOV, KEEP) is None
+    assert give_way_action([0, 0, 0], np.zeros((0, H + 1, 2)), grid, ROBOT, H, 1.0, HFOV, KEEP) is None
+
+
+def test_facing_a_pedestrian_it_turns_before_walking_then_walks_out_of_personal_space():
+    grid, ped = grid_of(), np.array([[0.6, 0.0]])
+    poses, actions = give_way_until_clear([0.0, 0.0, 0.0], ped, grid)
+    assert actions and np.allclose(actions[0][:2], 0.0) and abs(actions[0][2]) > 0   # first a turn in place
+    for a in actions:                                         # every translation lies within the camera's view
+        assert in_view(a, HFOV)
+    assert any(np.hypot(a[0], a[1]) > 0 for a in actions)
+    assert np.hypot(*(poses[-1, :2] - ped[0])) >= 1.0         # out of the personal space, then it stops
+    d = np.hypot(*(poses[:, :2] - ped[0]).T)
+    assert np.all(np.diff(d) >= -1e-9)                        # never nearer the pedestrian
+
+
+def test_a_wall_behind_sends_it_aside_and_never_near_the_wall():
+    wall = (-0.7, -2.0, -0.6, 2.0)                            # 0.6 m behind the robot's centre
+    grid, ped = grid_of([wall]), np.array([[0.6, 0.0]])
+    poses, actions = give_way_until_clear([0.0, 0.0, 0.0], ped, grid)
+    assert actions
+    clear = grid.clearance_lower_bound(poses[:, :2])
+    assert clear.min() >= ROBOT.radius_m                     # clear of the walls all the way
+    assert abs(poses[-1, 1]) > 0.3                            # it went aside, not back
+    assert np.hypot(*(poses[-1, :2] - ped[0])) > 0.6
+
+
+def test_it_does_not_walk_toward_a_second_pedestrian_nor_when_boxed_in():
+    grid = grid_of()
+    ahead, behind = [0.6, 0.0], [-0.75, 0.0]
+    poses, _ = give_way_until_clear([0.0, 0.0, 0.0], np.array([ahead, behind]), grid)
+    d_behind = np.hypot(*(poses[:, :2] - np.array(behind)).T)
+    assert d_behind.min() >= min(KEEP, d_behind[0]) - 1e-9
+    ring = np.array([[0.6 * math.cos(a), 0.6 * math.sin(a)] for a in np.linspace(0, 2 * math.pi, 8, endpoint=False)])
+    assert give_way_action([0, 0, 0], standing(ring), grid, ROBOT, H, 1.0, HFOV, KEEP) is None   # nowhere: it stands
+
+
+def test_it_does_not_walk_into_a_walking_pedestrians_path():
+    grid, ahead = grid_of(), standing([[0.6, 0.0]])[0]
+    crossing = np.array([-1.0, 0.3]) + np.array([0.23, 0.11]) * np.arange(H + 1)[:, None]   # behind it, walking across
+    ped, pose = np.stack([ahead, crossing]), np.array([0.0, 0.0, math.pi])
+    unguarded = give_way_direction(pose, ped, grid, ROBOT, H, 1.0, 0.0)
+    a = give_way_direction(pose, ped, grid, ROBOT, H, 1.0, KEEP)
+
+    def walk(angle):
+        return GIVE_WAY_SPEED * ROBOT.fwd_max_m * np.arange(1, H + 1)[:, None] * [math.cos(angle), math.sin(angle)]
+
+    def nearer(angle):             # the steps that bring it within KEEP of the crossing one, nearer than standing
+        d, d_stand = np.hypot(*(walk(angle) - crossing[1:]).T), np.hypot(*crossing[1:].T)
+        return bool(np.any((d < KEEP) & (d < d_stand)))
+
+    assert unguarded is not None and nearer(unguarded)          # the farthest end alone walks into its path
+    assert a is not None and not nearer(a)
+
+
+def test_in_view_and_edge_hypotheses():
+    assert in_view([0.25, 0.0, 0.3], HFOV) and in_view([0.0, 0.0, 0.35], HFOV) and in_view([0.2, 0.05, 0], HFOV)
+    assert not in_view([-0.1, 0.0, 0.0], HFOV) and not in_view([0.0, 0.1, 0.0], HFOV)
+    ped = standing([[1.0, 0.0], [0.0, 1.0]])
+    out = with_edge_hypotheses([0.0, 0.0, 0.0], ped, np.array([1, 0]))       # the first was cut by the left edge
+    assert out.shape == (3, H + 1, 2)
+    assert np.allclose(out[2, 0], [math.cos(math.radians(20)), math.sin(math.radians(20))])
+
+
+def policy_with(proposed, personal_space_m):
+    """A social_wm_plus policy over LineWorld whose proposer offers `proposed` chunks; guard and give-way on."""
+    from socialwm.sim.scene import make_scene
+
+    class Fixed:
+        def start(self, rng):
+            return None
+
+        def propose_batch(self, states, z_now, a_hist, k, score_fn):
+            return chunks(*proposed).expand(len(states), len(proposed), H, 3)
+
+    class World(LineWorld):
+        class cfg(LineWorld.cfg):
+            horizon_len = H
+
+    rec = RecoveryConfig(depth_guard=True, route_candidates=False, primitives=False, personal_space_m=personal_space_m)
+    policy = SocialWMPolicy(World(), FakeEncoder(), Fixed(), len(proposed), tau=0.3, jpeg_quality=None,
+                            recovery_cfg=rec, robot_cfg=ROBOT, guard=DepthGuard(rec, SimConfig()))
+    scene = make_scene("home", "test", 0)
+    grid = G.get_grid(scene, ROBOT.radius_m, 0.1)
+    pose = next(np.array([x, y, 0.0]) for x, y in grid.node_xy
+                if grid.clearance_lower_bound(np.array([[x, y]]))[0] > 0.9)
+    goal = pose[:2] + np.array([2.5, 0.0])
+    policy.reset(EpisodeContext(spec={"family": "home", "split": "test", "scene_index": 0},
+                                goal_setting="final_position", goal_xy=goal, route=np.stack([pose[:2], goal]),
+                                nav_grid=grid, goal_field=G.distance_field(grid, goal)))
+    return policy, pose
+
+
+def test_the_policy_gives_way_instead_of_standing_and_drops_a_blind_step_near_a_pedestrian():
+    obs_img = np.zeros((8, 8, 3), np.uint8)
+    for proposed in ([STAND], [BACK]):                        # standing, or backing off blind
+        policy, pose = policy_with(proposed, 1.0)
+        info = {"robot_pose": pose, "humans": (pose[:2] + [0.6, 0.0])[None]}
+        action = policy.act({"rgb": obs_img, "pose": pose.astype(np.float32)}, info)
+        assert policy.episode_log()["give_way"].tolist() == [True]
+        assert np.allclose(action[:2], 0.0) and abs(action[2]) > 0   # it turns to look where it will go
+    policy, pose = policy_with([BACK], 1.0)                   # nobody near: the planner's step stands
+    action = policy.act({"rgb": obs_img, "pose": pose.astype(np.float32)}, {"robot_pose": pose,
+                                                                           "humans": np.zeros((0, 2))})
+    assert np.allclose(action, BACK[0]) and policy.episode_log()["give_way"].tolist() == [False]
+
+
+def test_without_personal_space_the_row_stands_as_before():
+    policy, pose = policy_with([STAND], 0.0)
+    info = {"robot_pose": pose, "humans": (pose[:2] + [0.6, 0.0])[None]}
+    action = policy.act({"rgb": np.zeros((8, 8, 3), np.uint8), "pose": pose.astype(np.float32)}, info)
+    assert np.allclose(action, 0.0) and "give_way" not in policy.episode_log()
+    assert torch.is_tensor(policy.state.last_plan["chunks"])
+
+
+def test_the_report_counts_the_give_way_steps(tmp_path):
+    from socialwm.report.eval import recovery_line
+
+    (tmp_path / "episodes").mkdir()
+    for i, gave in enumerate(([True, False, False, False], [False] * 4)):
+        np.savez(tmp_path / "episodes" / f"e{i}.npz", recovery_mode=np.zeros(4, np.int32), give_way=np.array(gave),
+                 guard_refused=np.zeros(4, np.int32), n_admissible=np.ones(4, np.int32))
+    line = recovery_line(tmp_path)
+    assert "give way" in line and "on 12.5% of the steps, in 50% of the episodes" in line
+    np.savez(tmp_path / "episodes" / "e0.npz", recovery_mode=np.zeros(4, np.int32))
+    np.savez(tmp_path / "episodes" / "e1.npz", recovery_mode=np.zeros(4, np.int32))
+    assert "give" not in recovery_line(tmp_path)
