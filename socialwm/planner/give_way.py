@@ -30,6 +30,8 @@ import math
 
 import numpy as np
 
+from socialwm.sim.robot import wrap_angle, wrap_angle_f
+
 N_DIRECTIONS = 16
 STAND_M = 0.02                 # a chosen action translating the robot less than this stands
 GIVE_WAY_SPEED = 0.5           # x fwd_max_m per step
@@ -39,10 +41,6 @@ WALL_MARGIN_M = 0.05           # the walk keeps the robot's radius + this from t
 VIEW_MARGIN_RAD = math.radians(10.0)
 BLIND_MARGIN_M = 0.5           # with a pedestrian remembered within personal space + this, no step leaves the view
 EDGE_SPREAD_RAD = (math.radians(20.0),)
-
-
-def _wrap(a):
-    return (a + math.pi) % (2 * math.pi) - math.pi
 
 
 def with_edge_hypotheses(pose, pedestrians: np.ndarray, edge: np.ndarray) -> np.ndarray:
@@ -92,7 +90,7 @@ def give_way_direction(pose, pedestrians: np.ndarray, grid, robot_cfg, horizon: 
     gain = np.where(ok, d[:, :, -1].min(axis=1) - float(d_stand[0, :, -1].min()), -np.inf)
     if not float(gain.max()) >= MIN_GAIN_M:
         return None
-    rel = np.abs([_wrap(a - th) for a in ang])
+    rel = np.abs(wrap_angle(ang - th))
     tied = np.flatnonzero(gain >= gain.max() - TIE_M)
     return float(ang[tied[np.argmin(rel[tied])]])
 
@@ -108,7 +106,7 @@ def give_way_action(pose, pedestrians: np.ndarray, grid, robot_cfg, horizon: int
     a = give_way_direction(pose, pedestrians, grid, robot_cfg, horizon, space_m, keep_m)
     if a is None:
         return None
-    r = _wrap(a - float(pose[2]))
+    r = wrap_angle_f(a - float(pose[2]))
     yaw = min(max(r, -float(robot_cfg.yaw_max_rad)), float(robot_cfg.yaw_max_rad))
     if abs(r) > 0.5 * hfov_rad - VIEW_MARGIN_RAD:                                       # look before walking
         return np.array([0.0, 0.0, yaw])
