@@ -166,8 +166,7 @@ class DepthGuard:
         if not gs.tracks:
             return torch.zeros(k, dtype=torch.bool)
         xy = integrate_chunk(chunks.double(), torch.as_tensor(np.asarray(pose, np.float64)))[:, 1:, :2]  # (K, H, 2)
-        ped = torch.tensor([[self._position(t, gs.step + 1 + i) for i in range(h)] for t in gs.tracks],
-                           dtype=torch.float64)                                                         # (J, H, 2)
+        ped = torch.from_numpy(self.predicted(gs, h)[:, 1:])                                            # (J, H, 2)
         here = torch.as_tensor(np.asarray(pose, np.float64)[:2])
         d = (xy[:, None] - ped[None]).norm(dim=-1)                                                     # (K, J, H)
         d_stand = (ped - here).norm(dim=-1)[None]                                                      # (1, J, H)
