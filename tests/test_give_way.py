@@ -11,7 +11,16 @@ from test_planner import FakeEncoder, LineWorld  # the planner tests' stand-ins 
 from socialwm.eval.policy import EpisodeContext
 from socialwm.planner.config import RecoveryConfig
 from socialwm.planner.depth_guard import DepthGuard
-from socialwm.planner.give_way import GIVE_WAY_SPEED, give_way_action, give_way_direction, in_view, with_edge_hypotheses
+from socialwm.planner.give_way import (
+    BLIND_AFTER_STEPS,
+    GIVE_WAY_SPEED,
+    LOOKAHEAD_STEPS,
+    VIEW_MARGIN_RAD,
+    give_way_action,
+    give_way_direction,
+    in_view,
+    with_edge_hypotheses,
+)
 from socialwm.planner.recovery import integrate_pose
 from socialwm.planner.social_wm import SocialWMPolicy
 from socialwm.sim import geodesic as G
@@ -19,7 +28,8 @@ from socialwm.sim.config import RobotConfig, SimConfig
 from socialwm.sim.floorplan import boxes_to_segments
 
 GREY = (200, 200, 200)
-H, HFOV, KEEP = 4, math.radians(90.0), 0.7
+H, HFOV, KEEP = 4, math.radians(90.0), 0.7              # H: the planner's horizon (its chunks')
+L = LOOKAHEAD_STEPS                                      # the give-way's
 ROBOT = RobotConfig()
 
 
@@ -32,15 +42,15 @@ def grid_of(extra_boxes=()):
 
 
 def standing(xy):
-    """(J, H + 1, 2) pedestrians standing at xy (J, 2)."""
-    return np.repeat(np.asarray(xy, np.float64)[:, None], H + 1, axis=1)
+    """(J, L + 1, 2) pedestrians standing at xy (J, 2)."""
+    return np.repeat(np.asarray(xy, np.float64)[:, None], L + 1, axis=1)
 
 
 def give_way_until_clear(pose, ped_xy, grid, steps=40):
     """Apply the give-way action until it returns None; the poses it passed through and its actions."""
     poses, actions = [np.asarray(pose, np.float64)], []
     for _ in range(steps):
-        a = give_way_action(poses[-1], standing(ped_xy), grid, ROBOT, H, 1.0, HFOV, KEEP)
+        a = give_way_action(poses[-1], standing(ped_xy), grid, ROBOT, L, 1.0, HFOV, KEEP)
         if a is None:
             break
         actions.append(a)
@@ -50,8 +60,8 @@ def give_way_until_clear(pose, ped_xy, grid, steps=40):
 
 def test_no_pedestrian_within_personal_space_no_give_way():
     grid = grid_of()
-    assert give_way_action([0, 0, 0], standing([[1.2, 0.0]]), grid, ROBOT, H, 1.0, HFOV, KEEP) is None
-    assert give_way_action([0, 0, 0], np.zeros((0, H + 1, 2)), grid, ROBOT, H, 1.0, HFOV, KEEP) is None
+    assert give_way_action([0, 0, 0], standing([[1.2, 0.0]]), grid, ROBOT, L, 1.0, HFOV, KEEP) is None
+    assert give_way_action([0, 0, 0], np.zeros((0, L + 1, 2)), grid, ROBOT, L, 1.0, HFOV, KEEP) is None
 
 
 def test_facing_a_pedestrian_it_turns_before_walking_then_walks_out_of_personal_space():
@@ -64,6 +74,15 @@ def test_facing_a_pedestrian_it_turns_before_walking_then_walks_out_of_personal_
     assert np.hypot(*(poses[-1, :2] - ped[0])) >= 1.0         # out of the personal space, then it stops
     d = np.hypot(*(poses[:, :2] - ped[0]).T)
     assert np.all(np.diff(d) >= -1e-9)                        # never nearer the pedestrian
+
+
+def test_it_steps_aside_rather_than_turn_its_back_and_is_out_of_personal_space_sooner():
+    grid, ped = grid_of(), np.array([[0.6, 0.0]])
+    a = give_way_direction([0.0, 0.0, 0.0], standing(ped), grid, ROBOT, L, 1.0, KEEP, HFOV)
+    assert a is not None and math.radians(60) < abs(math.remainder(a, 2 * math.pi)) < math.radians(120)
+    poses, _ = give_way_until_clear([0.0, 0.0, 0.0], ped, grid)
+    out = np.flatnonzero(np.hypot(*(poses[:, :2] - ped[0]).T) >= 1.0)
+    assert out.size and out[0] <= 9            # turning its back first (157.5 degrees, 7 turns), then backing: 10
 
 
 def test_a_wall_behind_sends_it_aside_and_never_near_the_wall():
@@ -84,18 +103,20 @@ def test_it_does_not_walk_toward_a_second_pedestrian_nor_when_boxed_in():
     d_behind = np.hypot(*(poses[:, :2] - np.array(behind)).T)
     assert d_behind.min() >= min(KEEP, d_behind[0]) - 1e-9
     ring = np.array([[0.6 * math.cos(a), 0.6 * math.sin(a)] for a in np.linspace(0, 2 * math.pi, 8, endpoint=False)])
-    assert give_way_action([0, 0, 0], standing(ring), grid, ROBOT, H, 1.0, HFOV, KEEP) is None   # nowhere: it stands
+    assert give_way_action([0, 0, 0], standing(ring), grid, ROBOT, L, 1.0, HFOV, KEEP) is None   # nowhere: it stands
 
 
 def test_it_does_not_walk_into_a_walking_pedestrians_path():
     grid, ahead = grid_of(), standing([[0.6, 0.0]])[0]
-    crossing = np.array([-1.0, 0.3]) + np.array([0.23, 0.11]) * np.arange(H + 1)[:, None]   # behind it, walking across
+    crossing = np.array([-1.0, 0.3]) + np.array([0.23, 0.11]) * np.arange(L + 1)[:, None]   # behind it, walking across
     ped, pose = np.stack([ahead, crossing]), np.array([0.0, 0.0, math.pi])
-    unguarded = give_way_direction(pose, ped, grid, ROBOT, H, 1.0, 0.0)
-    a = give_way_direction(pose, ped, grid, ROBOT, H, 1.0, KEEP)
+    unguarded = give_way_direction(pose, ped, grid, ROBOT, L, 1.0, 0.0, HFOV)
+    a = give_way_direction(pose, ped, grid, ROBOT, L, 1.0, KEEP, HFOV)
 
-    def walk(angle):
-        return GIVE_WAY_SPEED * ROBOT.fwd_max_m * np.arange(1, H + 1)[:, None] * [math.cos(angle), math.sin(angle)]
+    def walk(angle):               # standing through the turn that brings the direction into view, then walking
+        turn = max(abs(math.remainder(angle - pose[2], 2 * math.pi)) - (HFOV / 2 - VIEW_MARGIN_RAD), 0.0)
+        steps = np.maximum(np.arange(1, L + 1) - math.ceil(turn / ROBOT.yaw_max_rad - 1e-9), 0)
+        return GIVE_WAY_SPEED * ROBOT.fwd_max_m * steps[:, None] * [math.cos(angle), math.sin(angle)]
 
     def nearer(angle):             # the steps that bring it within KEEP of the crossing one, nearer than standing
         d, d_stand = np.hypot(*(walk(angle) - crossing[1:]).T), np.hypot(*crossing[1:].T)
@@ -110,7 +131,7 @@ def test_in_view_and_edge_hypotheses():
     assert not in_view([-0.1, 0.0, 0.0], HFOV) and not in_view([0.0, 0.1, 0.0], HFOV)
     ped = standing([[1.0, 0.0], [0.0, 1.0]])
     out = with_edge_hypotheses([0.0, 0.0, 0.0], ped, np.array([1, 0]))       # the first was cut by the left edge
-    assert out.shape == (3, H + 1, 2)
+    assert out.shape == (3, L + 1, 2)
     assert np.allclose(out[2, 0], [math.cos(math.radians(20)), math.sin(math.radians(20))])
 
 
@@ -155,6 +176,21 @@ def test_the_policy_gives_way_instead_of_standing_and_drops_a_blind_step_near_a_
     action = policy.act({"rgb": obs_img, "pose": pose.astype(np.float32)}, {"robot_pose": pose,
                                                                            "humans": np.zeros((0, 2))})
     assert np.allclose(action, BACK[0]) and policy.episode_log()["give_way"].tolist() == [False]
+
+
+def test_after_giving_way_it_takes_no_blind_step_for_a_while_even_once_the_pedestrian_is_forgotten():
+    policy, pose = policy_with([BACK], 1.0)                   # the planner keeps backing off blind
+    obs = {"rgb": np.zeros((8, 8, 3), np.uint8), "pose": pose.astype(np.float32)}
+    policy.act(obs, {"robot_pose": pose, "humans": (pose[:2] + [0.6, 0.0])[None]})
+    nobody = {"robot_pose": pose, "humans": np.zeros((0, 2))}  # then out of sight (behind it, say)
+    actions = np.stack([policy.act(obs, nobody) for _ in range(BLIND_AFTER_STEPS + 12)])
+    log = policy.episode_log()
+    last = int(np.flatnonzero(log["give_way"]).max())
+    assert last < BLIND_AFTER_STEPS                          # it gave way while the memory held the pedestrian
+    blind = np.arange(1, len(actions) + 1) - last <= BLIND_AFTER_STEPS
+    assert np.any(blind & (log["guard_tracks"][1:] == 0))     # steps it dropped with no pedestrian remembered
+    assert np.allclose(actions[blind & ~log["give_way"][1:].astype(bool), :2], 0.0)
+    assert np.allclose(actions[~blind], BACK[0])              # afterwards the planner's step stands
 
 
 def test_without_personal_space_the_row_stands_as_before():

@@ -11,16 +11,20 @@ What. The pedestrians are those the depth camera saw (`socialwm.planner.depth_gu
 on its velocity; one cut by the view's edge may stand farther out than its detection, so it is also assumed
 EDGE_SPREAD_RAD beyond). The camera looks 90 degrees ahead, so near them the robot only walks where it looks:
 
-- with one of them within `personal_space_m` + BLIND_MARGIN_M, a chosen action whose translation leaves the
-  view (backing, stepping aside) keeps its turn only;
+- with one of them within `personal_space_m` + BLIND_MARGIN_M, or within BLIND_AFTER_STEPS steps of the
+  robot's last give-way (the pedestrian it turned away from is then behind it, out of the camera's view and
+  soon out of its memory), a chosen action whose translation leaves the view (backing, stepping aside) keeps
+  its turn only;
 - when the action then translates the robot less than STAND_M (waiting, holding, turning in place) with one
-  of them within `personal_space_m`, it gives way: of N_DIRECTIONS directions around it, the one whose walk
-  of `horizon` steps at GIVE_WAY_SPEED x fwd_max_m stays clear of the map's walls, never brings it within
-  `keep_m` (the depth guard's `guard_distance_m`) of a pedestrian nearer than standing would, and ends
-  farthest from the nearest of them (of those within TIE_M of the farthest, the one needing the least turn),
-  if it ends at least MIN_GAIN_M farther than standing would. It turns in place toward that direction until
-  the direction lies within the view (VIEW_MARGIN_RAD inside its edge), then walks along it, turning the
-  rest of the way.
+  of them within `personal_space_m`, it gives way. It walks only where it looks: it turns in place toward
+  the chosen direction until the direction lies within the view (VIEW_MARGIN_RAD inside its edge), then walks
+  along it at GIVE_WAY_SPEED x fwd_max_m, turning the rest of the way. Each of N_DIRECTIONS directions around
+  it is scored as that manoeuvre would go over the next LOOKAHEAD_STEPS steps: standing through the turn,
+  then walking (so a step aside, which needs a short turn, beats turning its back on a pedestrian who comes
+  on). Of the manoeuvres that stay clear of the map's walls and never bring it within `keep_m` (the depth
+  guard's `guard_distance_m`) of a pedestrian nearer than standing would, the one ending farthest from the
+  nearest of them (of those within TIE_M of the farthest, the one needing the least turn), if it ends at
+  least MIN_GAIN_M farther than standing would.
 
 Only what the robot has enters: the camera's depth row, its pose and the scene's map.
 """
@@ -40,7 +44,9 @@ TIE_M = 0.1                    # walks ending this near the farthest one tie: th
 WALL_MARGIN_M = 0.05           # the walk keeps the robot's radius + this from the walls
 VIEW_MARGIN_RAD = math.radians(10.0)
 BLIND_MARGIN_M = 0.5           # with a pedestrian remembered within personal space + this, no step leaves the view
+BLIND_AFTER_STEPS = 20         # ... nor for this many steps after the robot last gave way
 EDGE_SPREAD_RAD = (math.radians(20.0),)
+LOOKAHEAD_STEPS = 8            # the manoeuvres are scored over this many steps (8 turns at 0.35 rad: about-face)
 
 
 def with_edge_hypotheses(pose, pedestrians: np.ndarray, edge: np.ndarray) -> np.ndarray:
@@ -71,7 +77,7 @@ def in_view(action, hfov_rad: float) -> bool:
 
 
 def give_way_direction(pose, pedestrians: np.ndarray, grid, robot_cfg, horizon: int, space_m: float,
-                       keep_m: float) -> float | None:
+                       keep_m: float, hfov_rad: float) -> float | None:
     """The world angle [rad] the robot gives way along, or None (no pedestrian within `space_m`, or no walk that
     gains); the arguments as `give_way_action`'s."""
     ped = np.asarray(pedestrians, np.float64).reshape(-1, horizon + 1, 2)
@@ -81,7 +87,10 @@ def give_way_direction(pose, pedestrians: np.ndarray, grid, robot_cfg, horizon: 
     ang = th + 2 * math.pi * np.arange(N_DIRECTIONS) / N_DIRECTIONS
     u = np.stack([np.cos(ang), np.sin(ang)], axis=1)                                    # (D, 2)
     step = GIVE_WAY_SPEED * float(robot_cfg.fwd_max_m)
-    xy = here + step * np.arange(1, horizon + 1)[None, :, None] * u[:, None, :]         # (D, H, 2)
+    rel = np.abs(wrap_angle(ang - th))
+    turns = np.ceil(np.maximum(rel - (0.5 * hfov_rad - VIEW_MARGIN_RAD), 0.0) / float(robot_cfg.yaw_max_rad) - 1e-9)
+    walked = np.maximum(np.arange(1, horizon + 1)[None, :] - turns[:, None], 0.0)      # (D, H) steps walked
+    xy = here + step * walked[:, :, None] * u[:, None, :]                               # (D, H, 2)
     clear = grid.clearance_lower_bound(xy.reshape(-1, 2)).reshape(xy.shape[:2]).min(axis=1)
     d = np.hypot(*(xy[:, None] - ped[None, :, 1:]).transpose(3, 0, 1, 2))              # (D, J, H)
     d_stand = np.hypot(*(ped[:, 1:] - here).transpose(2, 0, 1))[None]                   # (1, J, H)
@@ -90,7 +99,6 @@ def give_way_direction(pose, pedestrians: np.ndarray, grid, robot_cfg, horizon: 
     gain = np.where(ok, d[:, :, -1].min(axis=1) - float(d_stand[0, :, -1].min()), -np.inf)
     if not float(gain.max()) >= MIN_GAIN_M:
         return None
-    rel = np.abs(wrap_angle(ang - th))
     tied = np.flatnonzero(gain >= gain.max() - TIE_M)
     return float(ang[tied[np.argmin(rel[tied])]])
 
@@ -103,7 +111,7 @@ def give_way_action(pose, pedestrians: np.ndarray, grid, robot_cfg, horizon: int
     pose (3,); pedestrians (J, H + 1, 2): each remembered pedestrian's predicted position now and after each of
     the next H = `horizon` steps; grid: the scene's NavGrid for the robot (its wall clearance); keep_m: no step
     of the walk may bring the robot within it of a pedestrian nearer than standing would."""
-    a = give_way_direction(pose, pedestrians, grid, robot_cfg, horizon, space_m, keep_m)
+    a = give_way_direction(pose, pedestrians, grid, robot_cfg, horizon, space_m, keep_m, hfov_rad)
     if a is None:
         return None
     r = wrap_angle_f(a - float(pose[2]))

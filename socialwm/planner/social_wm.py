@@ -40,7 +40,9 @@ from socialwm.io import jpeg_round_trip
 from socialwm.planner.cem import CEMProposer
 from socialwm.planner.config import CEMConfig
 from socialwm.planner.give_way import (
+    BLIND_AFTER_STEPS,
     BLIND_MARGIN_M,
+    LOOKAHEAD_STEPS,
     STAND_M,
     give_way_action,
     in_view,
@@ -109,6 +111,7 @@ class EpisodeState:
     subgoals: bool = False                              # toward the memory's next node (else the final goal)
     goals: Any = None                                   # (k, 2) the goal localiser's places, best first (or None)
     goal_index: int = 0                                 # the one the robot heads for
+    gave_way_step: int | None = None                    # the step the robot last gave way (socialwm.planner.give_way)
 
 
 class SocialWMPolicy:
@@ -341,17 +344,22 @@ class SocialWMPolicy:
     def _give_way(self, s: EpisodeState, pose, action: np.ndarray) -> tuple[np.ndarray, bool]:
         """The action to take instead of `action` near the pedestrians the depth camera remembers
         (socialwm.planner.give_way): its translation dropped when it leaves the camera's view with one of them
-        within personal_space_m + BLIND_MARGIN_M, and the give-way move when the robot would then stand with one
-        within personal_space_m. Returns (action, whether it gives way)."""
-        ped = with_edge_hypotheses(pose, self.guard.predicted(s.guard, self.recovery.horizon),
+        within personal_space_m + BLIND_MARGIN_M or soon after a give-way, and the give-way move when the robot
+        would then stand with one within personal_space_m. Returns (action, whether it gives way)."""
+        ped = with_edge_hypotheses(pose, self.guard.predicted(s.guard, LOOKAHEAD_STEPS),
                                    self.guard.edges(s.guard))
-        if not in_view(action, self.guard.hfov) and pedestrian_near(pose, ped, self._give_way_m + BLIND_MARGIN_M):
+        recent = s.gave_way_step is not None and s.step - s.gave_way_step <= BLIND_AFTER_STEPS
+        if not in_view(action, self.guard.hfov) and (
+                recent or pedestrian_near(pose, ped, self._give_way_m + BLIND_MARGIN_M)):
             action = np.array([0.0, 0.0, action[2]])                     # no blind step beside people
         if float(np.hypot(action[0], action[1])) >= STAND_M:
             return action, False
-        move = give_way_action(pose, ped, s.ctx.nav_grid, self.recovery.robot_cfg, self.recovery.horizon,
+        move = give_way_action(pose, ped, s.ctx.nav_grid, self.recovery.robot_cfg, LOOKAHEAD_STEPS,
                                self._give_way_m, self.guard.hfov, self.guard.distance_m)
-        return (action, False) if move is None else (move, True)
+        if move is None:
+            return action, False
+        s.gave_way_step = s.step
+        return move, True
 
     def act_batch(self, states: list[EpisodeState], obs: list[dict], infos: list[dict]) -> list[np.ndarray]:
         """The nominal actions (fwd_m, lat_m, yaw_rad) of B episodes stepped together (infos: the depth
