@@ -30,6 +30,7 @@ from socialwm.sim.floorplan import boxes_to_segments
 GREY = (200, 200, 200)
 H, HFOV, KEEP = 4, math.radians(90.0), 0.7              # H: the planner's horizon (its chunks')
 L = LOOKAHEAD_STEPS                                      # the give-way's
+NEAR = [0.6 * math.cos(math.radians(40)), 0.6 * math.sin(math.radians(40))]   # 0.6 m away, 40 degrees left: in view
 ROBOT = RobotConfig()
 
 
@@ -65,7 +66,7 @@ def test_no_pedestrian_within_personal_space_no_give_way():
 
 
 def test_facing_a_pedestrian_it_turns_before_walking_then_walks_out_of_personal_space():
-    grid, ped = grid_of(), np.array([[0.6, 0.0]])
+    grid, ped = grid_of(), np.array([NEAR])
     poses, actions = give_way_until_clear([0.0, 0.0, 0.0], ped, grid)
     assert actions and np.allclose(actions[0][:2], 0.0) and abs(actions[0][2]) > 0   # first a turn in place
     for a in actions:                                         # every translation lies within the camera's view
@@ -77,23 +78,22 @@ def test_facing_a_pedestrian_it_turns_before_walking_then_walks_out_of_personal_
 
 
 def test_it_steps_aside_rather_than_turn_its_back_and_is_out_of_personal_space_sooner():
-    grid, ped = grid_of(), np.array([[0.6, 0.0]])
-    a = give_way_direction([0.0, 0.0, 0.0], standing(ped), grid, ROBOT, L, 1.0, KEEP, HFOV)
-    assert a is not None and math.radians(60) < abs(math.remainder(a, 2 * math.pi)) < math.radians(120)
+    grid, ped = grid_of(), np.array([NEAR])                 # 40 degrees to its left
+    a = math.remainder(give_way_direction([0.0, 0.0, 0.0], standing(ped), grid, ROBOT, L, 1.0, KEEP, HFOV), 2 * math.pi)
+    assert -math.radians(60) < a < 0                          # to its right, one turn away (the farthest end: -112.5)
     poses, _ = give_way_until_clear([0.0, 0.0, 0.0], ped, grid)
     out = np.flatnonzero(np.hypot(*(poses[:, :2] - ped[0]).T) >= 1.0)
-    assert out.size and out[0] <= 9            # turning its back first (157.5 degrees, 7 turns), then backing: 10
+    assert out.size and out[0] <= 7                            # turning toward -112.5 degrees first: 8 steps
 
 
-def test_a_wall_behind_sends_it_aside_and_never_near_the_wall():
-    wall = (-0.7, -2.0, -0.6, 2.0)                            # 0.6 m behind the robot's centre
-    grid, ped = grid_of([wall]), np.array([[0.6, 0.0]])
+def test_a_wall_on_the_side_it_would_step_to_sends_it_elsewhere_never_near_the_wall():
+    wall = (-2.0, -0.65, 2.0, -0.55)                          # 0.55 m to the robot's right (free: it steps there)
+    grid, ped = grid_of([wall]), np.array([NEAR])
     poses, actions = give_way_until_clear([0.0, 0.0, 0.0], ped, grid)
     assert actions
     clear = grid.clearance_lower_bound(poses[:, :2])
     assert clear.min() >= ROBOT.radius_m                     # clear of the walls all the way
-    assert abs(poses[-1, 1]) > 0.3                            # it went aside, not back
-    assert np.hypot(*(poses[-1, :2] - ped[0])) > 0.6
+    assert np.hypot(*(poses[-1, :2] - ped[0])) >= 1.0         # and out of the personal space all the same
 
 
 def test_it_does_not_walk_toward_a_second_pedestrian_nor_when_boxed_in():
@@ -168,7 +168,7 @@ def test_the_policy_gives_way_instead_of_standing_and_drops_a_blind_step_near_a_
     obs_img = np.zeros((8, 8, 3), np.uint8)
     for proposed in ([STAND], [BACK]):                        # standing, or backing off blind
         policy, pose = policy_with(proposed, 1.0)
-        info = {"robot_pose": pose, "humans": (pose[:2] + [0.6, 0.0])[None]}
+        info = {"robot_pose": pose, "humans": (pose[:2] + NEAR)[None]}
         action = policy.act({"rgb": obs_img, "pose": pose.astype(np.float32)}, info)
         assert policy.episode_log()["give_way"].tolist() == [True]
         assert np.allclose(action[:2], 0.0) and abs(action[2]) > 0   # it turns to look where it will go
@@ -181,7 +181,7 @@ def test_the_policy_gives_way_instead_of_standing_and_drops_a_blind_step_near_a_
 def test_after_giving_way_it_takes_no_blind_step_for_a_while_even_once_the_pedestrian_is_forgotten():
     policy, pose = policy_with([BACK], 1.0)                   # the planner keeps backing off blind
     obs = {"rgb": np.zeros((8, 8, 3), np.uint8), "pose": pose.astype(np.float32)}
-    policy.act(obs, {"robot_pose": pose, "humans": (pose[:2] + [0.6, 0.0])[None]})
+    policy.act(obs, {"robot_pose": pose, "humans": (pose[:2] + NEAR)[None]})
     nobody = {"robot_pose": pose, "humans": np.zeros((0, 2))}  # then out of sight (behind it, say)
     actions = np.stack([policy.act(obs, nobody) for _ in range(BLIND_AFTER_STEPS + 12)])
     log = policy.episode_log()
@@ -195,7 +195,7 @@ def test_after_giving_way_it_takes_no_blind_step_for_a_while_even_once_the_pedes
 
 def test_without_personal_space_the_row_stands_as_before():
     policy, pose = policy_with([STAND], 0.0)
-    info = {"robot_pose": pose, "humans": (pose[:2] + [0.6, 0.0])[None]}
+    info = {"robot_pose": pose, "humans": (pose[:2] + NEAR)[None]}
     action = policy.act({"rgb": np.zeros((8, 8, 3), np.uint8), "pose": pose.astype(np.float32)}, info)
     assert np.allclose(action, 0.0) and "give_way" not in policy.episode_log()
     assert torch.is_tensor(policy.state.last_plan["chunks"])

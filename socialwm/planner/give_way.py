@@ -46,7 +46,7 @@ VIEW_MARGIN_RAD = math.radians(10.0)
 BLIND_MARGIN_M = 0.5           # with a pedestrian remembered within personal space + this, no step leaves the view
 BLIND_AFTER_STEPS = 20         # ... nor for this many steps after the robot last gave way
 EDGE_SPREAD_RAD = (math.radians(20.0),)
-LOOKAHEAD_STEPS = 8            # the manoeuvres are scored over this many steps (8 turns at 0.35 rad: about-face)
+LOOKAHEAD_STEPS = 4            # the manoeuvres are scored over this many steps (the default planning horizon)
 
 
 def with_edge_hypotheses(pose, pedestrians: np.ndarray, edge: np.ndarray) -> np.ndarray:
