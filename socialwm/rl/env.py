@@ -66,10 +66,15 @@ class DepthSensor:
 
 def pointgoal(robot_pose, goal_xy, scale_m: float) -> np.ndarray:
     """(3,) distance / scale_m, cos and sin of the goal's bearing from the robot's heading."""
+    return np.array(_pointgoal_f(robot_pose, goal_xy, scale_m), np.float32)
+
+
+def _pointgoal_f(robot_pose, goal_xy, scale_m: float) -> tuple[float, float, float]:
+    """pointgoal as Python floats (before the float32 rounding)."""
     x, y, yaw = float(robot_pose[0]), float(robot_pose[1]), float(robot_pose[2])
     dx, dy = float(goal_xy[0]) - x, float(goal_xy[1]) - y
     bearing = math.atan2(dy, dx) - yaw
-    return np.array([math.hypot(dx, dy) / scale_m, math.cos(bearing), math.sin(bearing)], np.float32)
+    return math.hypot(dx, dy) / scale_m, math.cos(bearing), math.sin(bearing)
 
 
 class ObsBuilder:
@@ -90,8 +95,16 @@ class ObsBuilder:
         self.prev = int(action)
 
     def vector(self, robot_pose, goal_xy) -> np.ndarray:
-        return np.concatenate([self.stack.reshape(-1), pointgoal(robot_pose, goal_xy, self.scale),
-                               np.array([self.prev + 1], np.float32)])
+        out = np.empty(self.k * self.r + 4, np.float32)
+        self.write(out, robot_pose, goal_xy)
+        return out
+
+    def write(self, out: np.ndarray, robot_pose, goal_xy) -> None:
+        """Write vector(robot_pose, goal_xy) into out (D,) float32 (a row of the lockstep envs' observations)."""
+        kr = self.k * self.r
+        out[:kr] = self.stack.reshape(-1)
+        out[kr:kr + 3] = _pointgoal_f(robot_pose, goal_xy, self.scale)
+        out[kr + 3] = self.prev + 1
 
 
 def privileged(core: SocialNavCore, n_max: int, n_future: int) -> dict:
@@ -109,33 +122,29 @@ def sim_state(core: SocialNavCore) -> tuple:
     return core.physics.pose.tolist(), core.humans, core.crowd
 
 
-def _path_points(starts: np.ndarray, routes: list, steps_m: np.ndarray, n_points: int) -> np.ndarray:
-    """(N, n_points, 2): the points 1..n_points x steps_m[i] of arc along polyline [starts[i], *routes[i]]
-    (each human's path over its next steps; routes[i] (K_i, 2)), its end point where the polyline is shorter.
-    The polylines are padded to one length with their end point (zero-length segments), so all N are one set
-    of numpy calls."""
+def _path_points(starts: np.ndarray, routes: list, first: list, steps_m: np.ndarray, n_points: int) -> np.ndarray:
+    """(N, n_points, 2): the points 1..n_points x steps_m[i] of arc along polyline [starts[i], *routes[i][first[i]:]]
+    (each human's path over its next steps: its route (K_i, 2) from its next waypoint on), its end point where the
+    polyline is shorter. The polylines are padded to one length with their end point (zero-length segments), so
+    all N are one set of numpy calls."""
     n = len(starts)
-    pieces, lens = [], []
-    for i, r in enumerate(routes):
-        pieces += (starts[i:i + 1], r)
-        lens.append(len(r) + 1)
-    flat = np.concatenate(pieces)
-    lens = np.array(lens)
-    width = max(2, int(lens.max()))
-    poly = flat[(np.cumsum(lens) - lens)[:, None] + np.minimum(np.arange(width), lens[:, None] - 1)]
+    lens = np.fromiter(map(len, routes), np.int64, n)
+    rem = np.maximum(lens - np.asarray(first, np.int64).reshape(n), 0)       # route points ahead of each human
+    width = max(2, int(rem.max()) + 1)
+    col = np.minimum(np.arange(width), rem[:, None])          # polyline point j (its end point past the end)
+    # rows of [starts, *routes]: point 0 is the human's position, point j > 0 its route's point first + j - 1
+    row = np.where(col == 0, np.arange(n)[:, None], (n - 1 + np.cumsum(lens) - rem)[:, None] + col)
+    poly = np.concatenate([starts, *routes])[row]             # (N, width, 2)
     seg = poly[:, 1:] - poly[:, :-1]                          # (N, S, 2)
     length = np.hypot(seg[..., 0], seg[..., 1])               # (N, S)
     end_arc = np.cumsum(length, axis=1)
     arc = steps_m[:, None] * np.arange(1, n_points + 1)       # (N, P)
     k = (end_arc[:, None, :] < arc[:, :, None]).sum(axis=2)   # the segment each point is on (S: beyond the end)
-    on = np.minimum(k, width - 2)
-    rows = np.arange(n)[:, None]
-    seg_len = length[rows, on]
-    frac = np.divide(arc - (end_arc[rows, on] - seg_len), seg_len, out=np.zeros_like(arc), where=seg_len > 0)
-    pts = poly[rows, on] + seg[rows, on] * frac[..., None]
-    beyond = k >= width - 1
-    pts[beyond] = np.broadcast_to(poly[:, -1:], pts.shape)[beyond]
-    return pts
+    on = np.minimum(k, width - 2) + (width - 1) * np.arange(n)[:, None]   # that segment of the N x S, flat
+    seg_len = length.ravel()[on]
+    frac = np.divide(arc - (end_arc.ravel()[on] - seg_len), seg_len, out=np.zeros_like(arc), where=seg_len > 0)
+    pts = poly[:, :-1].reshape(-1, 2)[on] + seg.reshape(-1, 2)[on] * frac[..., None]
+    return np.where((k >= width - 1)[..., None], poly[:, -1:], pts)   # beyond the end: the end point
 
 
 def privileged_batch(states: list, n_max: int, n_future: int) -> list[dict]:
@@ -156,22 +165,29 @@ def privileged_batch(states: list, n_max: int, n_future: int) -> list[dict]:
     path_hit = np.full(0, -1, np.int64)
     if total:
         hum = np.concatenate([np.asarray(st[1], np.float64).reshape(-1, 2) for st in states])
-        rel = hum - xy[owner]
+        at = xy[owner]                                        # each human's robot
+        rel = hum - at
         dists = np.hypot(rel[:, 0], rel[:, 1])
-        routes, steps_m = [], []
+        routes, first, steps_m = [], [], []
         for _, _, crowd in states:
-            routes += [r[k:] for r, k in zip(crowd.routes, crowd.wp_index)]
-            steps_m += [sp * crowd.step_s for sp in crowd._speed]
-        pts = _path_points(hum, routes, np.array(steps_m, np.float64), max(n_future, FUTURE_PENALTY_POINTS))
-        near = pts[:, :FUTURE_PENALTY_POINTS] - xy[owner][:, None]
+            routes += crowd.routes
+            first += crowd.wp_index
+            step_s = crowd.step_s
+            steps_m += [sp * step_s for sp in crowd._speed]
+        pts = _path_points(hum, routes, first, np.array(steps_m, np.float64), max(n_future, FUTURE_PENALTY_POINTS))
+        near = pts[:, :FUTURE_PENALTY_POINTS] - at[:, None]
         on_path = np.hypot(near[..., 0], near[..., 1]) <= 0.05
         path_hit = np.where(on_path.any(axis=1), on_path.argmax(axis=1), -1).astype(np.int64)
         # the nearest n_max of each core's humans (stable order among equal distances), in its robot's frame
+        # (owner is sorted, so the sorted order keeps each core's block in place: owner[order] is owner)
         order = np.lexsort((dists, owner))
-        rank = np.arange(total) - (np.cumsum(counts) - counts)[owner[order]]
-        keep = rank < n_max
-        h, e, slot = order[keep], owner[order[keep]], rank[keep]
-        c, s = cs[e, :1], cs[e, 1:]
+        rank = np.arange(total) - (np.cumsum(counts) - counts)[owner]
+        h, e, slot = order, owner, rank
+        if max(counts) > n_max:
+            keep = rank < n_max
+            h, e, slot = order[keep], owner[keep], rank[keep]
+        cs_e = cs[e]
+        c, s = cs_e[:, :1], cs_e[:, 1:]
         r = pts[h, :n_future] - xy[e][:, None]
         fut[e, slot, :, 0] = r[..., 0] * c + r[..., 1] * s
         fut[e, slot, :, 1] = -r[..., 0] * s + r[..., 1] * c
@@ -179,10 +195,12 @@ def privileged_batch(states: list, n_max: int, n_future: int) -> list[dict]:
         pos[e, slot, 0] = rh[:, 0] * c[:, 0] + rh[:, 1] * s[:, 0]
         pos[e, slot, 1] = -rh[:, 0] * s[:, 0] + rh[:, 1] * c[:, 0]
         mask[e, slot] = 1.0
-    first = np.cumsum(counts) - counts
-    return [{"count": min(m, n_max), "pos": pos[i], "mask": mask[i], "future": fut[i],
-             "dists": dists[first[i]:first[i] + m], "path_hit": path_hit[first[i]:first[i] + m]}
-            for i, m in enumerate(counts)]
+    out, lo = [], 0
+    for m, p_i, m_i, f_i in zip(counts, pos, mask, fut):
+        out.append({"count": min(m, n_max), "pos": p_i, "mask": m_i, "future": f_i,
+                    "dists": dists[lo:lo + m], "path_hit": path_hit[lo:lo + m]})
+        lo += m
+    return out
 
 
 def training_sim_config(sim_cfg: SimConfig, scenes: int) -> SimConfig:
@@ -231,12 +249,16 @@ class TrainEnv:
             rng = self.rngs[i]
             self.cores[i].reset(rng, scene_index=int(rng.integers(self.scenes)))
 
-    def _first_obs(self, i: int, scan: np.ndarray) -> np.ndarray:
+    def _first_obs(self, i: int, scan: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """Env i's first observation of an episode (written into `out` if given)."""
         core = self.cores[i]
         self.last_scan[i] = scan
         self.builders[i].reset(scan)
         self.ep_return[i], self.ep_len[i] = 0.0, 0
-        return self.builders[i].vector(core.physics.pose, core.goal)
+        if out is None:
+            return self.builders[i].vector(core.physics.pose, core.goal)
+        self.builders[i].write(out, core.physics.pose, core.goal)
+        return out
 
     def _privileged(self, states) -> list:
         if not self.need_privileged:
@@ -251,20 +273,17 @@ class TrainEnv:
         from socialwm.rl.rewards import StepEvent
 
         n, cores = self.n, self.cores
-        rewards = np.zeros(n, np.float32)
         done = np.zeros(n, bool)
         truncated = np.zeros(n, bool)
         final_obs, finished = {}, []
         actions = np.asarray(actions).tolist()
+        commands = self._commands
         events, ended, last = [], [], {}
         for i, a in enumerate(actions):
             core = cores[i]
             geo0 = core.geodesic
-            info, _, term, trunc = core.step(self._commands[a])
-            pose = info["robot_pose"]
-            events.append(dict(geo_prev=geo0, geo_new=core.geodesic, success=bool(info["success"]),
-                               collision=bool(info["collision"]), wall_contact=bool(info["wall_contact"]),
-                               goal_dist=math.hypot(pose[0] - core.goal[0], pose[1] - core.goal[1])))
+            goal_dist, success, collision, contact, term, trunc = core.step_outcome(commands[a])
+            events.append((geo0, core.geodesic, success, collision, contact, goal_dist))
             if term or trunc:
                 done[i], truncated[i] = True, bool(trunc and not term)
                 ended.append(i)
@@ -281,28 +300,26 @@ class TrainEnv:
         scans = self.sensor.scan_batch([c.scene.walls for c in cores] + [last[i][1] for i in cut],
                                        [st[0] for st in states] + [last[i][0][0] for i in cut],
                                        [c.humans for c in cores] + [last[i][0][1] for i in cut])
-        for i, ev in enumerate(events):
-            priv = step_priv[i]
-            r = float(reward_fn(StepEvent(**ev, human_dists=None if priv is None else priv["dists"],
-                                          path_hit=None if priv is None else priv["path_hit"])))
-            rewards[i] = r
-            self.ep_return[i] += r
-            self.ep_len[i] += 1
+        r = [float(reward_fn(StepEvent(*ev) if priv is None else StepEvent(*ev, priv["dists"], priv["path_hit"])))
+             for ev, priv in zip(events, step_priv)]
+        rewards = np.array(r, np.float32)
+        self.ep_return += r
+        self.ep_len += 1
         obs = np.empty_like(self.obs)
         for j, i in enumerate(cut):
             b = self.builders[i]
             b.push(scans[n + j], actions[i])
             final_obs[i] = b.vector(last[i][0][0], last[i][2])
-        for i in range(n):
-            if done[i]:
+        self.last_scan[:] = scans[:n]                 # (the ended envs' rows again in _first_obs: the same scans)
+        for i, b in enumerate(self.builders):
+            if i in last:
                 finished.append({"return": float(self.ep_return[i]), "length": int(self.ep_len[i]),
-                                 "success": events[i]["success"],
-                                 "collision": events[i]["collision"] and not truncated[i],
+                                 "success": events[i][2],
+                                 "collision": events[i][3] and not truncated[i],
                                  "timeout": bool(truncated[i])})
-                obs[i] = self._first_obs(i, scans[i])
+                self._first_obs(i, scans[i], obs[i])
             else:
-                self.last_scan[i] = scans[i]
-                self.builders[i].push(scans[i], actions[i])
-                obs[i] = self.builders[i].vector(cores[i].physics.pose, cores[i].goal)
+                b.push(scans[i], actions[i])
+                b.write(obs[i], cores[i].physics.pose, cores[i].goal)
         self.obs = obs
         return obs, rewards, done, truncated, final_obs, finished

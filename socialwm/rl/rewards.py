@@ -55,15 +55,17 @@ def habitat(ev: StepEvent) -> float:
 
 def falcon(ev: StepEvent) -> float:
     r = FALCON_SLACK + FALCON_DISTANCE * geodesic_decrease(ev) + FALCON_SUCCESS * ev.success
-    if ev.goal_dist > FALCON_GOAL_FAR_M:
+    if ev.goal_dist > FALCON_GOAL_FAR_M:          # (a term with no human in it adds 0: skipped)
         if ev.human_dists is not None and len(ev.human_dists):
             d = np.asarray(ev.human_dists, np.float64)
             near = d[d < FALCON_SOCIAL_RADIUS_M]
-            r += FALCON_SOCIAL * float(np.exp(-near / 2.0).sum())
+            if len(near):
+                r += FALCON_SOCIAL * float(np.exp(-near / 2.0).sum())
         if ev.path_hit is not None and len(ev.path_hit):
             hits = np.asarray(ev.path_hit)
             hits = hits[hits >= 0]
-            r += FALCON_PATH * float((1.0 / (1.0 + hits)).sum())
+            if len(hits):
+                r += FALCON_PATH * float((1.0 / (1.0 + hits)).sum())
     r += FALCON_COLLISION * ev.collision + FALCON_WALL * ev.wall_contact
     return r
 

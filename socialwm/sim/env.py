@@ -242,10 +242,40 @@ class SocialNavCore:
                    default=float("inf"))
 
     def step(self, action) -> tuple[dict, float, bool, bool]:
-        cfg, rc = self.cfg, self.cfg.robot
+        cfg = self.cfg
         a0, a1, a2 = check_action(action)              # before any state changes
         if self.scene is None:
             raise RuntimeError("step() before reset()")
+        geo0 = self.geodesic
+        nominal, realized, blocked, collision, contact, frac, hd, _, success = self._advance(a0, a1, a2)
+        reward = float(geo0 - self.geodesic) - cfg.episode.collision_penalty * collision
+        if not math.isfinite(reward):
+            reward = -cfg.episode.collision_penalty * collision
+        terminated, truncated = self._ends(success, collision)
+        info = self._info(nominal, realized, blocked, collision, contact, frac, hd)
+        info["success"] = success
+        return info, reward, terminated, truncated
+
+    def step_outcome(self, command: tuple[float, float, float]) -> tuple[float, bool, bool, bool, bool, bool]:
+        """step() for the training envs (socialwm.rl.env.TrainEnv), without its info dict and reward: `command`
+        a (fwd_m, lat_m, yaw_rad) tuple of finite Python floats (a row of their action table, checked once).
+        The state moves exactly as step() moves it. Returns (straight-line distance to the goal after the step,
+        success, collision, wall_contact, terminated, truncated); the geodesic distance is self.geodesic."""
+        if self.scene is None:
+            raise RuntimeError("step() before reset()")
+        _, _, _, collision, contact, _, _, goal_dist, success = self._advance(*command)
+        return (goal_dist, success, collision, bool(contact)) + self._ends(success, collision)
+
+    def _ends(self, success: bool, collision: bool) -> tuple[bool, bool]:
+        """(terminated, truncated) after a step: success, or a human collision in eval mode; max_steps."""
+        terminated = success or (collision and self.mode == "eval")
+        return bool(terminated), bool((not terminated) and self.steps >= self.cfg.episode.max_steps)
+
+    def _advance(self, a0: float, a1: float, a2: float) -> tuple:
+        """One step of the checked action (a0, a1, a2): humans, keep-out gate, robot, geodesic distance.
+        Returns (nominal (clipped) action, realized action, blocked, collision, wall contact, gate fraction,
+        nearest human's distance, straight-line goal distance, success)."""
+        cfg, rc = self.cfg, self.cfg.robot
         lo, hi = rc.action_low, rc.action_high
         a0, a1, a2 = min(max(a0, lo[0]), hi[0]), min(max(a1, lo[1]), hi[1]), min(max(a2, lo[2]), hi[2])
         physics = self.physics
@@ -284,20 +314,12 @@ class SocialNavCore:
         realized = body_frame_f(x0, y0, th0, x1, y1, th1)
         self.robot_vel = ((x1 - x0) / rc.step_s, (y1 - y0) / rc.step_s)
         self.steps += 1
-        geo = self.field.distance((x1, y1))
-        hd = self._min_human_dist(x1, y1)
+        self.geodesic = self.field.distance((x1, y1))
+        hd = min((math.hypot(hx - x1, hy - y1) for hx, hy in hum), default=float("inf"))
         collision = bool(hd < cfg.episode.collision_dist_m)
-        success = bool(math.hypot(x1 - self._goal_xy[0], y1 - self._goal_xy[1])
-                       <= cfg.episode.success_radius_m)
-        reward = float(self.geodesic - geo) - cfg.episode.collision_penalty * collision
-        if not math.isfinite(reward):
-            reward = -cfg.episode.collision_penalty * collision
-        self.geodesic = geo
-        terminated = success or (collision and self.mode == "eval")
-        truncated = (not terminated) and self.steps >= cfg.episode.max_steps
-        info = self._info((a0, a1, a2), realized, blocked, collision, contact, frac, hd)
-        info["success"] = success
-        return info, reward, bool(terminated), bool(truncated)
+        goal_dist = math.hypot(x1 - self._goal_xy[0], y1 - self._goal_xy[1])
+        success = bool(goal_dist <= cfg.episode.success_radius_m)
+        return (a0, a1, a2), realized, blocked, collision, contact, frac, hd, goal_dist, success
 
     def _info(self, nominal, realized, blocked, collision, contact, frac, min_hd) -> dict:
         return {

@@ -26,14 +26,18 @@ _MOVES = [((0, 1), []), ((1, 0), []), ((1, 1), [(0, 1), (1, 0)]), ((1, -1), [(0,
 
 
 def point_segment_distance(points: np.ndarray, walls: np.ndarray) -> np.ndarray:
-    """points (N,2), walls (S,2,2) -> (N,S) Euclidean distances in metres."""
-    a = walls[None, :, 0, :]
-    ab = walls[None, :, 1, :] - a
-    ap = points[:, None, :] - a
-    denom = np.maximum((ab * ab).sum(-1), 1e-12)
-    t = np.clip((ap * ab).sum(-1) / denom, 0.0, 1.0)
-    d = ap - t[..., None] * ab
-    return np.sqrt((d * d).sum(-1))
+    """points (N,2), walls (S,2,2) -> (N,S) Euclidean distances in metres. The x and y parts are kept
+    apart (a length-2 innermost axis is slow in numpy); each sum of two products is the x term plus the y
+    term, as a sum over that axis gives it."""
+    px, py = points[:, 0:1], points[:, 1:2]                   # (N, 1)
+    ax, ay = walls[:, 0, 0], walls[:, 0, 1]                   # (S,)
+    abx, aby = walls[:, 1, 0] - ax, walls[:, 1, 1] - ay
+    apx, apy = px - ax, py - ay                               # (N, S)
+    denom = np.maximum(abx * abx + aby * aby, 1e-12)
+    t = np.clip((apx * abx + apy * aby) / denom, 0.0, 1.0)
+    dx = apx - t * abx
+    dy = apy - t * aby
+    return np.sqrt(dx * dx + dy * dy)
 
 
 def min_wall_distance(points: np.ndarray, walls: np.ndarray) -> np.ndarray:
@@ -205,11 +209,14 @@ def build_grid(walls, polygons, bounds, radius_m: float, res_m: float, clearance
                    free, node_of_cell, cell_of_node, node_xy, nearest_node, graph)
 
 
+PROBE_BLOCK = 16            # WallProbe finds its cells' walls for a block of 16 x 16 cells at a time
+
+
 class WallProbe:
-    """Exact point-to-wall distances near walls, cheap far from them. Each grid cell lazily
-    keeps the wall segments that can come within `reach_m` of any point of the cell, so
-    min_dist(x, y) is the exact distance to the nearest wall whenever that is < reach_m (and
-    some value >= reach_m otherwise). Same float operations as point_segment_distance."""
+    """Exact point-to-wall distances near walls, cheap far from them. Each grid cell keeps the
+    wall segments that can come within `reach_m` of any point of the cell (all cells found when the
+    probe is built), so min_dist(x, y) is the exact distance to the nearest wall whenever that is
+    < reach_m (and some value >= reach_m otherwise). Same float operations as point_segment_distance."""
 
     def __init__(self, walls: np.ndarray, grid: NavGrid, reach_m: float = 0.4):
         self.walls = np.asarray(walls, np.float64).reshape(-1, 2, 2)
@@ -222,18 +229,42 @@ class WallProbe:
         denom = np.maximum((ab * ab).sum(-1), 1e-12)
         self._segs = list(zip(a[:, 0].tolist(), a[:, 1].tolist(), ab[:, 0].tolist(),
                               ab[:, 1].tolist(), denom.tolist()))
-        self._cells = {}
         self._cell_reach = self.reach_m + 0.5 * math.sqrt(2.0) * self.res_m + 1e-6
+        self._cells = self._cell_segments()
 
-    def _near(self, cell: int) -> list:
-        segs = self._cells.get(cell)
-        if segs is None:
-            r, c = divmod(cell, self.shape[1])
-            centre = np.array([[self.origin[0] + (c + 0.5) * self.res_m,
-                                self.origin[1] + (r + 0.5) * self.res_m]])
-            d = point_segment_distance(centre, self.walls)[0] if len(self._segs) else np.zeros(0)
-            segs = self._cells[cell] = [self._segs[k] + (int(k),) for k in np.flatnonzero(d < self._cell_reach)]
-        return segs
+    def _cell_segments(self) -> list:
+        """Per cell (row-major ids), a tuple of (ax, ay, abx, aby, denom, index) of the walls whose distance
+        from the cell's centre is < reach_m + half the cell's diagonal, in index order. Each block of
+        PROBE_BLOCK x PROBE_BLOCK cells is one point_segment_distance call over the walls whose bounding box
+        comes near the block's (the others are farther than that from all its centres); a cell's distances
+        are those of a call for its centre alone."""
+        H, W = self.shape
+        cells = [()] * (H * W)
+        if not self._segs:
+            return cells
+        ox, oy, res, B = self.origin[0], self.origin[1], self.res_m, PROBE_BLOCK
+        lo, hi = self.walls.min(axis=1), self.walls.max(axis=1)
+        m = self._cell_reach + 1e-3
+        segs = [seg + (k,) for k, seg in enumerate(self._segs)]
+        near = {}
+        for r0 in range(0, H, B):
+            h = min(B, H - r0)
+            band = np.flatnonzero((lo[:, 1] < oy + (r0 + h) * res + m) & (hi[:, 1] > oy + r0 * res - m))
+            for c0 in range(0, W, B):
+                w = min(B, W - c0)
+                cand = band[(lo[band, 0] < ox + (c0 + w) * res + m) & (hi[band, 0] > ox + c0 * res - m)]
+                if not len(cand):
+                    continue
+                rr, cc = np.divmod(np.arange(h * w), w)
+                rr += r0
+                cc += c0
+                centres = np.stack([ox + (cc + 0.5) * res, oy + (rr + 0.5) * res], -1)
+                at, ks = np.nonzero(point_segment_distance(centres, self.walls[cand]) < self._cell_reach)
+                for cell, k in zip((rr * W + cc)[at].tolist(), cand[ks].tolist()):   # cell by cell, index order
+                    near.setdefault(cell, []).append(segs[k])
+        for cell, found in near.items():
+            cells[cell] = tuple(found)
+        return cells
 
     def nearest(self, x: float, y: float) -> tuple[float, int]:
         """(distance, index) of the nearest wall, the lowest index among equals, as argmin over
@@ -249,7 +280,7 @@ class WallProbe:
             k = int(np.argmin(d))
             return float(d[k]), k
         best, best_k = float("inf"), -1
-        for ax, ay, abx, aby, den, k in self._near(int(fr) * W + int(fc)):
+        for ax, ay, abx, aby, den, k in self._cells[int(fr) * W + int(fc)]:
             apx = x - ax
             apy = y - ay
             t = (apx * abx + apy * aby) / den
@@ -297,22 +328,26 @@ class Field:
     source_node: int
     dist: np.ndarray
     pred: np.ndarray
+    _src: tuple | None = _dc_field(default=None, repr=False, compare=False)  # lazy: source x, y, its node's offset
 
     def distance(self, xy) -> float:
         """Geodesic distance (m) from a world point to the source."""
         x, y = float(xy[0]), float(xy[1])
         g = self.grid
         n = g.node_xy_fast(x, y)
-        d = float(self.dist[n])
+        d = self.dist.item(n)
         if not math.isfinite(d):
             return float("inf")
-        sx, sy = float(self.source_xy[0]), float(self.source_xy[1])
+        src = self._src
+        if src is None:
+            sx, sy = float(self.source_xy[0]), float(self.source_xy[1])
+            s = self.source_node
+            nxy = g._list("node_xy")
+            src = self._src = (sx, sy, math.hypot(sx - nxy[s, 0], sy - nxy[s, 1]))
         if n == self.source_node:
-            return math.hypot(x - sx, y - sy)
+            return math.hypot(x - src[0], y - src[1])
         nxy = g._list("node_xy")
-        s = self.source_node
-        return d + math.hypot(x - nxy[n, 0], y - nxy[n, 1]) \
-            + math.hypot(sx - nxy[s, 0], sy - nxy[s, 1])
+        return d + math.hypot(x - nxy[n, 0], y - nxy[n, 1]) + src[2]
 
 
 def distance_field(grid: NavGrid, source_xy) -> Field:
@@ -403,10 +438,10 @@ def shortest_path(field: Field, xy) -> np.ndarray:
     n = field.grid.node(xy)
     if not np.isfinite(field.dist[n]):
         return np.asarray([xy[:2]], np.float64)
-    nodes = [n]
-    pred = field.pred
-    while nodes[-1] != field.source_node:
-        nodes.append(int(pred[nodes[-1]]))
+    nodes, source = [n], field.source_node
+    pred = memoryview(field.pred)           # scalar reads give Python ints
+    while nodes[-1] != source:
+        nodes.append(pred[nodes[-1]])
     pts = field.grid.node_xy[nodes]
     return np.concatenate([np.asarray(xy[:2], np.float64)[None], pts, field.source_xy[None]])
 

@@ -276,12 +276,14 @@ class Crowd:
         sim = self.sim
         for i, (x, y) in enumerate(xy):
             nx, ny = new[i]
-            wx, wy = x - rx, y - ry
-            dx, dy = nx - x, ny - y
-            w2 = wx * wx + wy * wy
             n2 = (nx - rx) ** 2 + (ny - ry) ** 2
-            if n2 >= c2 or (w2 < c2 and n2 >= w2):
+            if n2 >= c2:                            # ends clear of the robot (most humans)
                 continue
+            wx, wy = x - rx, y - ry
+            w2 = wx * wx + wy * wy
+            if w2 < c2 and n2 >= w2:                # inside already, not coming closer
+                continue
+            dx, dy = nx - x, ny - y
             a = dx * dx + dy * dy
             if w2 < c2 or a < 1e-18:
                 f = 0.0
@@ -345,30 +347,31 @@ class Crowd:
         if n == 0:
             return self.pos.copy()
         xy, speed, step_s, stuck = self._xy, self._speed, self.step_s, self.stuck
+        routes, wp_index = self._routes, self.wp_index       # updated in place by _new_goal
+        hypot, set_pref = math.hypot, sim.set_agent_pref_velocity
         jiggle_after = 2 * self.cfg.stuck_steps
-        for i in range(n):
-            x, y = xy[i]
-            route = self._routes[i]
-            k = self.wp_index[i]
+        for i, (x, y) in enumerate(xy):
+            route = routes[i]
+            k = wp_index[i]
             tx, ty = route[k]
-            d = math.hypot(tx - x, ty - y)
+            d = hypot(tx - x, ty - y)
             last = k == len(route) - 1
             if d < (0.3 if last else 0.45):
                 if last:
                     self._new_goal(i, arrived=True)
                 else:
-                    self.wp_index[i] = k + 1
-                tx, ty = self._routes[i][self.wp_index[i]]
-                d = math.hypot(tx - x, ty - y)
+                    wp_index[i] = k + 1
+                tx, ty = routes[i][wp_index[i]]
+                d = hypot(tx - x, ty - y)
             sp = speed[i]
             if stuck[i] > jiggle_after:                      # jiggle out of a deadlock
                 ang = self.rng.uniform(-np.pi, np.pi)
-                sim.set_agent_pref_velocity(i, (sp * math.cos(ang), sp * math.sin(ang)))
+                set_pref(i, (sp * math.cos(ang), sp * math.sin(ang)))
             else:
                 f = d / (sp * step_s) if d > 0 else 0.0      # slow down on the last metres
                 v = sp * f if f < 1.0 else sp
                 dm = d if d > 1e-9 else 1e-9
-                sim.set_agent_pref_velocity(i, ((tx - x) / dm * v, (ty - y) / dm * v))
+                set_pref(i, ((tx - x) / dm * v, (ty - y) / dm * v))
         if self.awareness > 0:
             ra = self.robot_agent
             vx, vy = float(robot_vel_xy[0]), float(robot_vel_xy[1])
@@ -384,21 +387,21 @@ class Crowd:
         ox, oy, res, H, W = self.grid._scalars()
         clear = self.grid._list("clearance")
         new, long_moves = [], []
-        for i in range(n):
-            nx, ny = sim.get_agent_position(i).to_tuple()
-            x, y = xy[i]
+        get_pos = sim.get_agent_position
+        for i, (x, y) in enumerate(xy):
+            nx, ny = get_pos(i).to_tuple()
             fx = (nx - ox) / res
             fy = (ny - oy) / res
             if 0.0 <= fx < W and 0.0 <= fy < H:          # lower bound from the cell centre
                 c, r = int(fx), int(fy)
-                near = clear[r * W + c] - math.hypot(fx - c - 0.5, fy - r - 0.5) * res < r_ok
+                near = clear[r * W + c] - hypot(fx - c - 0.5, fy - r - 0.5) * res < r_ok
             else:
                 near = True
             if near and probe.min_dist(nx, ny) < r_ok:
                 nx, ny = x, y
                 sim.set_agent_position(i, (x, y))
                 sim.set_agent_velocity(i, (0.0, 0.0))
-            elif math.hypot(nx - x, ny - y) >= 2 * r_ok:
+            elif hypot(nx - x, ny - y) >= 2 * r_ok:
                 long_moves.append(i)
             new.append([nx, ny])
         if long_moves:
@@ -413,10 +416,10 @@ class Crowd:
         self._prev_xy = xy
         self._xy = xy = new
         self.pos = pos = np.array(new, np.float64)      # a fresh array every step
-        stuck, anchor = self.stuck, self._anchor
-        for i in range(n):
-            x, y = xy[i]
-            if math.hypot(x - anchor[i][0], y - anchor[i][1]) > 0.3:
+        anchor = self._anchor
+        for i, (x, y) in enumerate(xy):
+            ax, ay = anchor[i]
+            if hypot(x - ax, y - ay) > 0.3:
                 anchor[i] = [x, y]
                 stuck[i] = 0
             else:

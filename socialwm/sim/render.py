@@ -613,7 +613,8 @@ def depth_scan_batch(walls_list, poses, humans_list, xc: np.ndarray, max_depth_m
     point's to the side where it crosses the camera's lateral axis (every ray if it passes through the
     camera); none for a wall wholly behind it. Each (wall, ray) and (pedestrian, ray) pair goes through the same
     floating-point operations whatever the other robots are, and the nearest hit is kept per robot and ray.
-    `xc` ascending, as `ray_offsets` gives it."""
+    The walls' end point coordinates are kept as separate arrays (numpy is slow on a length-2 innermost
+    axis). `xc` ascending, as `ray_offsets` gives it."""
     n, r_n = len(poses), len(xc)
     cs = np.array([(math.cos(float(p[2])), math.sin(float(p[2]))) for p in poses], np.float64).reshape(n, 2)
     org = np.array([(float(p[0]), float(p[1])) for p in poses], np.float64).reshape(n, 2)
@@ -621,28 +622,28 @@ def depth_scan_batch(walls_list, poses, humans_list, xc: np.ndarray, max_depth_m
     dx = (c + s * xc).reshape(-1)                             # (n * R,) as depth_scan's, per robot
     dy = (s - c * xc).reshape(-1)
     best = np.full(n * r_n, float(max_depth_m))
-    walls = [np.asarray(w, np.float64).reshape(-1, 2, 2) for w in walls_list]
+    walls = [np.asarray(w, np.float64).reshape(-1, 4) for w in walls_list]      # rows (ax, ay, bx, by)
     owner = np.repeat(np.arange(n), [len(w) for w in walls])
     if len(owner):
-        rel = np.concatenate(walls) - org[owner][:, None, :]  # (S, 2, 2)
-        co, so = c[owner], s[owner]                           # (S, 1)
-        fwd = rel[..., 0] * co + rel[..., 1] * so
-        left = rel[..., 1] * co - rel[..., 0] * so
-        ahead = fwd > 0
-        seen = np.flatnonzero(ahead[:, 0] | ahead[:, 1])      # walls wholly behind the camera meet no ray
-        rel, owner, fwd, left, ahead = rel[seen], owner[seen], fwd[seen], left[seen], ahead[seen]
-        a0 = ahead[:, 0]                                      # end point 0 is the (or a) front one
-        front = a0 & ahead[:, 1]
+        rel = np.concatenate(walls) - np.concatenate([org, org], axis=1)[owner]   # (S, 4) in the robot's frame
+        co, so = c[owner, 0], s[owner, 0]                     # (S,)
+        seen = np.flatnonzero((rel[:, 0] * co + rel[:, 1] * so > 0) | (rel[:, 2] * co + rel[:, 3] * so > 0))
+        ax, ay, bx, by = rel.T[:, seen]                       # walls wholly behind the camera meet no ray
+        owner, co, so = owner[seen], co[seen], so[seen]
+        fwd0, fwd1 = ax * co + ay * so, bx * co + by * so
+        left0, left1 = ay * co - ax * so, by * co - bx * so
+        a0 = fwd0 > 0                                         # end point 0 is the (or a) front one
+        front = a0 & (fwd1 > 0)
         with np.errstate(divide="ignore", invalid="ignore"):
-            q = left / fwd                                    # -xc of the ray through each end point
+            q0, q1 = left0 / fwd0, left1 / fwd1               # -xc of the ray through each end point
             # a wall reaching behind the camera: the part in front runs from its front end point's ray to
             # the side where it crosses the camera's lateral axis (left_x there)
-            ff, fb = np.where(a0, fwd[:, 0], fwd[:, 1]), np.where(a0, fwd[:, 1], fwd[:, 0])
-            lf, lb = np.where(a0, left[:, 0], left[:, 1]), np.where(a0, left[:, 1], left[:, 0])
+            ff, fb = np.where(a0, fwd0, fwd1), np.where(a0, fwd1, fwd0)
+            lf, lb = np.where(a0, left0, left1), np.where(a0, left1, left0)
             left_x = lf + ff / (ff - fb) * (lb - lf)
-        qf = np.where(a0, q[:, 0], q[:, 1])
-        q_hi = np.where(front, np.maximum(q[:, 0], q[:, 1]), np.where(left_x < -1e-9, qf, np.inf))
-        q_lo = np.where(front, np.minimum(q[:, 0], q[:, 1]), np.where(left_x > 1e-9, qf, -np.inf))
+        qf = np.where(a0, q0, q1)
+        q_hi = np.where(front, np.maximum(q0, q1), np.where(left_x < -1e-9, qf, np.inf))
+        q_lo = np.where(front, np.minimum(q0, q1), np.where(left_x > 1e-9, qf, -np.inf))
         lo = np.maximum(np.searchsorted(xc, -q_hi) - 1, 0)
         hi = np.minimum(np.searchsorted(xc, -q_lo, side="right") + 1, r_n)
         span = (hi - lo).clip(0)
@@ -650,9 +651,8 @@ def depth_scan_batch(walls_list, poses, humans_list, xc: np.ndarray, max_depth_m
         if len(wall):
             first = np.cumsum(span) - span - lo
             idx = np.arange(len(wall)) - first[wall] + owner[wall] * r_n   # (robot, ray) of each pair
-            wx, wy = rel[:, 0, 0], rel[:, 0, 1]
-            ex, ey = (rel[:, 1, 0] - wx)[wall], (rel[:, 1, 1] - wy)[wall]
-            wx, wy = wx[wall], wy[wall]
+            ex, ey = (bx - ax)[wall], (by - ay)[wall]
+            wx, wy = ax[wall], ay[wall]
             dxo, dyo = dx[idx], dy[idx]
             den = dxo * ey - dyo * ex
             with np.errstate(divide="ignore", invalid="ignore"):
