@@ -237,8 +237,9 @@ class SocialNavCore:
             orca_simulator(self.scene, self.cfg.humans, self.cfg.robot.step_s, n, self._rvo)
 
     # ------------------------------------------------------------------ step
-    def _min_human_dist(self, x: float, y: float) -> float:
-        return min((math.hypot(hx - x, hy - y) for hx, hy in self.humans.tolist()),
+    def _min_human_dist(self, x: float, y: float, humans: list | None = None) -> float:
+        """Distance from (x, y) to the nearest human (humans: their positions as a list, default self.humans)."""
+        return min((math.hypot(hx - x, hy - y) for hx, hy in (self.humans.tolist() if humans is None else humans)),
                    default=float("inf"))
 
     def step(self, action) -> tuple[dict, float, bool, bool]:
@@ -315,7 +316,7 @@ class SocialNavCore:
         self.robot_vel = ((x1 - x0) / rc.step_s, (y1 - y0) / rc.step_s)
         self.steps += 1
         self.geodesic = self.field.distance((x1, y1))
-        hd = min((math.hypot(hx - x1, hy - y1) for hx, hy in hum), default=float("inf"))
+        hd = self._min_human_dist(x1, y1, hum)
         collision = bool(hd < cfg.episode.collision_dist_m)
         goal_dist = math.hypot(x1 - self._goal_xy[0], y1 - self._goal_xy[1])
         success = bool(goal_dist <= cfg.episode.success_radius_m)
