@@ -487,10 +487,12 @@ profiles:
     # Social-WM+ yields by turning and walking to a free point beside or behind the blocked way: the fixed yield
     # primitives are never admissible on this world model (make ablation NAME=yield; docs/method.md, "Social-WM+");
     # its depth guard keeps it from walking into the pedestrians the world model's residual misses (home H-Coll
-    # 1% against 5% without it, transfer 2% against 10%; make ablation NAME=yield pairs the two on home)
+    # 1% against 5% without it, transfer 2% against 10%; make ablation NAME=yield pairs the two on home);
+    # it gives way to a pedestrian within the metric's 1 m personal space instead of standing in it (PSC above A*'s
+    # at the same H-Coll; docs/method.md, "Give way"; make ablation NAME=yield pairs it with standing)
     eval: {transfer_episodes: 50, image_episodes: 0, batch_episodes: 16, diag_landscape_episodes: 5,
            diag_landscape_nodes: 3, diag_step_m: 0.2, diag_states: 100, diag_route_states: 100,
-           recovery: {yield_move: turn_and_walk, backoff_steps: 12, depth_guard: true}}
+           recovery: {yield_move: turn_and_walk, backoff_steps: 12, depth_guard: true, personal_space_m: 1.0}}
     # 10 episodes per closed-loop ablation row (the first 10 of the image goals'); CEM at 16 / 2 / 4 is ~3x the
     # CVAE's planning cost here (LeWM's 300 / 30 / 30 would take ~1 min per step on 2 cores)
     ablations: {episodes: 10, cem: {samples: 16, iterations: 2, elites: 4}}
