@@ -269,6 +269,24 @@ def test_replay_in_the_same_env_after_other_episodes_is_identical():
     np.testing.assert_array_equal(run(spec), first)
 
 
+def test_goal_field_cache_stays_bounded_over_many_episodes(monkeypatch):
+    # a training env starts tens of thousands of episodes, each with a freshly sampled goal: the core keeps
+    # only the newest GOAL_FIELDS_KEPT goal fields (a field is tens of KB), the current one among them
+    import socialwm.sim.env as E
+
+    monkeypatch.setattr(E, "GOAL_FIELDS_KEPT", 3)
+    core = SocialNavCore(SimConfig(humans=HumanConfig(min_count=0, max_count=0), split="train"), "eval")
+    rng = np.random.default_rng(0)
+    for _ in range(8):
+        core.reset(rng)
+        assert len(core._goal_fields) <= 3
+        assert any(f is core.field for f in core._goal_fields.values())
+    spec = core.episode_spec()
+    core.reset(rng)
+    core.reset(rng, episode=spec)                 # a fixed episode's goal: its field kept beside the others
+    assert len(core._goal_fields) <= 3 and core.field.source_xy.tolist() == spec["goal"]
+
+
 def test_pedestrians_never_walk_into_a_standing_robot():
     # ORCA leaves half of each avoidance to the robot; a robot that stands still never takes it,
     # so without robot_clearance_m pedestrians walk into it (4 of these 12 episodes)

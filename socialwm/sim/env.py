@@ -150,6 +150,9 @@ def check_episode_spec(spec, cfg: SimConfig) -> None:
             raise ValueError(f"episode spec '{where}.waypoints': expected (x, y) pairs")
 
 
+GOAL_FIELDS_KEPT = 64         # goal distance fields a core keeps (fixed episodes revisit their goals)
+
+
 class SocialNavCore:
     """Simulator without rendering or Gymnasium plumbing."""
 
@@ -158,11 +161,19 @@ class SocialNavCore:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
         self.cfg, self.mode = cfg, mode
         self._physics = {}             # scene_id -> RobotPhysics
-        self._goal_fields = {}         # (scene_id, goal) -> Field, small LRU
+        self._goal_fields = {}         # (scene_id, goal) -> Field, the last GOAL_FIELDS_KEPT (_keep_field)
         self._rvo = {}                 # pedestrians' ORCA simulators, reused across episodes (Crowd)
         self.scene = None
 
     # ----------------------------------------------------------------- reset
+    def _keep_field(self, key: tuple, field: G.Field) -> None:
+        """Cache a goal's distance field, dropping the oldest beyond GOAL_FIELDS_KEPT (a field is ~64 KB: a
+        training env starts tens of thousands of episodes, each with a fresh goal)."""
+        fields = self._goal_fields
+        fields[key] = field
+        while len(fields) > GOAL_FIELDS_KEPT:
+            del fields[next(iter(fields))]
+
     def reset(self, rng: np.random.Generator, scene_index=None, episode=None) -> dict:
         cfg, rc = self.cfg, self.cfg.robot
         res = cfg.grid_res_m
@@ -182,7 +193,7 @@ class SocialNavCore:
             start, goal, field = G.sample_start_goal(
                 grid, erng, cfg.episode.geodesic_min_m, cfg.episode.geodesic_max_m,
                 min_clearance_m=rc.radius_m + 0.1)
-            self._goal_fields[(scene.scene_id, tuple(goal))] = field
+            self._keep_field((scene.scene_id, tuple(goal)), field)
             start_pose = np.array([start[0], start[1], erng.uniform(-np.pi, np.pi)])
             route, route_len = G.route(field, start)
             fresh = (field, route, route_len)        # the episode's route, reused below
@@ -199,9 +210,7 @@ class SocialNavCore:
         self._spec = episode
         key = (scene.scene_id, tuple(np.asarray(episode["goal"], np.float64)))
         if key not in self._goal_fields:
-            if len(self._goal_fields) > 64:
-                self._goal_fields.clear()
-            self._goal_fields[key] = G.distance_field(grid, np.asarray(episode["goal"]))
+            self._keep_field(key, G.distance_field(grid, np.asarray(episode["goal"])))
         self.field = self._goal_fields[key]
         self.goal = np.asarray(episode["goal"], np.float64)
         self._goal_xy = (float(self.goal[0]), float(self.goal[1]))
