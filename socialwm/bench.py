@@ -92,24 +92,29 @@ def _discrete_pursuit(follower, info, yaw_max: float) -> int:
     return 1 if fwd > 0.02 else 0
 
 
-def bench_rl_env(sim_cfg, rl_cfg, steps: int, repeats: int, size: int = 128, lockstep: int = 16) -> dict:
+RL_BLOCK_STEPS = 96     # env steps each env of a round plays before the next env's turn (6 lockstep steps of 16)
+
+
+def bench_rl_env(sim_cfg, rl_cfg, steps: int, repeats: int, size: int = 128, lockstep: int = 16,
+                 block: int = RL_BLOCK_STEPS) -> dict:
     """Steps/s on one core of the learned baselines' training env (depth row, no image; socialwm.rl.env.TrainEnv,
     one env, max humans) with the point-nav reward and with Falcon's (privileged targets included), against the
     RGB env at size x size (SocialNavEnv, mode 'eval'), on the same two Discrete(4) action streams: `pursuit`
     (the route follower's commands as discrete actions: episodes as a navigating policy plays them, which end at
     the goal within a few dozen steps, so episode starts weigh more) and `random` (uniform: episodes that end on a
-    contact or at the step limit, so mostly steps); interleaved, median of `repeats` rounds, with the episode
-    starts per 1,000 steps each env had (`{stream}_{env}_starts_per_1k`). Only the
-    envs' own calls are timed (step and episode starts; the training env's reward and privileged targets are
-    inside its step), not the route follower that picks the pursuit actions.
+    contact or at the step limit, so mostly steps); median of `repeats` rounds, with the episode starts per 1,000
+    steps each env had (`{stream}_{env}_starts_per_1k`). Only the envs' own calls are timed (step and episode
+    starts; the training env's reward and privileged targets are inside its step), not the route follower that
+    picks the pursuit actions.
 
     The training env is timed twice: one env, and `lockstep` envs stepped together as stage 05 trains them
-    (train_rl.envs; one ray cast serves them all), as env steps per second in total. Every env is warmed
-    first (`_warm`: one untimed episode start per scene and core, and every scene's anchor-to-anchor routes)."""
-    from socialwm.baselines.route_follower import RouteFollower
+    (train_rl.envs; one ray cast serves them all), as env steps per second in total. In a round the five envs of
+    a stream are all built and warmed first (`_warm`: one untimed episode start per scene and core, and every
+    scene's anchor-to-anchor routes), then take turns of `block` env steps until each has played `steps`, so
+    that a change in the machine's speed during a round (a shared virtual machine's, say) reaches every env
+    alike and the ratios keep only the envs' own difference."""
     from socialwm.rl.env import TrainEnv, action_table, training_sim_config
     from socialwm.rl.rewards import falcon, habitat
-    from socialwm.sim.env import SocialNavEnv
 
     cfg = dataclasses.replace(sim_cfg, humans=dataclasses.replace(sim_cfg.humans, min_count=sim_cfg.humans.max_count))
     rgb_cfg = training_sim_config(dataclasses.replace(cfg, camera=dataclasses.replace(cfg.camera, width=size,
@@ -120,64 +125,117 @@ def bench_rl_env(sim_cfg, rl_cfg, steps: int, repeats: int, size: int = 128, loc
     starts = {key: [] for key in rates}
     for r in range(repeats):
         for stream in ("pursuit", "random"):
-            rand = np.random.default_rng(r).integers(0, 4, size=steps).tolist()
-            follower, rng = RouteFollower(cfg.robot), np.random.default_rng(r)
-            env = SocialNavEnv(rgb_cfg, mode="eval")
-            _warm([env.core], 8)
-            _, info = env.reset(seed=r, options={"scene_index": int(rng.integers(8))})
-            busy, ends = 0.0, 0
-            for k in range(steps):
-                a = _discrete_pursuit(follower, info, yaw_max) if stream == "pursuit" else rand[k]
-                t0 = time.perf_counter()
-                _, _, term, trunc, info = env.step(table[a])
-                if term or trunc:
-                    _, info = env.reset(options={"scene_index": int(rng.integers(8))})
-                busy += time.perf_counter() - t0
-                if term or trunc:
-                    follower.reset()
-                    ends += 1
-            rates[(stream, "rgb")].append(steps / busy)
-            starts[(stream, "rgb")].append(1000.0 * ends / steps)
+            runs = {"rgb": _RGBEnvRun(rgb_cfg, table, yaw_max, stream, steps, r)}
             for row, fn in (("ppo_pointnav", habitat), ("falcon", falcon)):
                 for n in (1, lockstep):
-                    key = row if n == 1 else f"{row}_lockstep"
                     train_env = TrainEnv(cfg, rl_cfg, n, 8, seed=r, need_privileged=row == "falcon")
                     _warm(train_env.cores, 8)
                     train_env.reset_all()
-                    rate, per_1k = _time_train_env(train_env, fn, stream, steps, r, yaw_max)
-                    rates[(stream, key)].append(rate)
-                    starts[(stream, key)].append(per_1k)
+                    runs[row if n == 1 else f"{row}_lockstep"] = _TrainEnvRun(train_env, fn, stream, steps, r, yaw_max)
+            _take_turns(list(runs.values()), block)
+            for key, run in runs.items():
+                rates[(stream, key)].append(run.rate)
+                starts[(stream, key)].append(run.starts_per_1k)
     med = {k: statistics.median(v) for k, v in rates.items()}
     return dict(size=size, rays=rl_cfg.depth_rays, runs=repeats, humans=cfg.humans.max_count, steps=steps,
-                lockstep=lockstep,
+                lockstep=lockstep, block=block,
                 **{f"{s}_{e}_steps_per_s": v for (s, e), v in med.items()},
                 **{f"{s}_{e}_starts_per_1k": statistics.median(v) for (s, e), v in starts.items()},
                 **{f"{s}_ratio_{e}": med[(s, e)] / med[(s, "rgb")] for (s, e) in med if e != "rgb"})
 
 
-def _time_train_env(env, reward_fn, stream: str, steps: int, seed: int, yaw_max: float) -> tuple[float, float]:
-    """(env steps per second, all of `env`'s envs together; episode starts per 1,000 env steps) over about
-    `steps` env steps of one action stream, timing env.step only (not the route followers that pick the pursuit
-    actions)."""
-    from socialwm.baselines.route_follower import RouteFollower
+def _take_turns(runs: list, block: int) -> None:
+    """Advance the runs by `block` env steps each in turn (the first to go rotating every turn) until all are done."""
+    turn = 0
+    while not all(run.done for run in runs):
+        for k in range(len(runs)):
+            runs[(turn + k) % len(runs)].advance(block)
+        turn += 1
 
-    n = env.n
-    followers = [RouteFollower(env.sim_cfg.robot) for _ in range(n)]
-    rand = np.random.default_rng(seed).integers(0, 4, size=(max(1, steps // n), n))
-    busy, ends = 0.0, 0
-    for k in range(len(rand)):
-        if stream == "pursuit":
-            a = np.array([_discrete_pursuit(f, {"robot_pose": c.physics.pose, "route": c.route, "goal": c.goal},
-                                            yaw_max) for f, c in zip(followers, env.cores)])
-        else:
-            a = rand[k]
-        t0 = time.perf_counter()
-        done = env.step(a, reward_fn)[2]
-        busy += time.perf_counter() - t0
-        for i in np.flatnonzero(done).tolist():
-            followers[i].reset()
-            ends += 1
-    return rand.size / busy, 1000.0 * ends / rand.size
+
+class _RGBEnvRun:
+    """`steps` env steps of the RGB env (SocialNavEnv, eval mode) on one action stream, played `advance` env steps
+    at a time; rate: env steps per second of the env's own calls (step and episode starts)."""
+
+    def __init__(self, cfg, table, yaw_max: float, stream: str, steps: int, seed: int):
+        from socialwm.baselines.route_follower import RouteFollower
+        from socialwm.sim.env import SocialNavEnv
+
+        self.table, self.yaw_max, self.stream, self.steps = table, yaw_max, stream, steps
+        self.rand = np.random.default_rng(seed).integers(0, 4, size=steps).tolist()
+        self.follower, self.rng = RouteFollower(cfg.robot), np.random.default_rng(seed)
+        self.env = SocialNavEnv(cfg, mode="eval")
+        _warm([self.env.core], 8)
+        _, self.info = self.env.reset(seed=seed, options={"scene_index": int(self.rng.integers(8))})
+        self.k, self.busy, self.ends = 0, 0.0, 0
+
+    @property
+    def done(self) -> bool:
+        return self.k >= self.steps
+
+    def advance(self, m: int) -> None:
+        env, table, rng = self.env, self.table, self.rng
+        for _ in range(min(m, self.steps - self.k)):
+            a = _discrete_pursuit(self.follower, self.info, self.yaw_max) if self.stream == "pursuit" \
+                else self.rand[self.k]
+            t0 = time.perf_counter()
+            _, _, term, trunc, self.info = env.step(table[a])
+            if term or trunc:
+                _, self.info = env.reset(options={"scene_index": int(rng.integers(8))})
+            self.busy += time.perf_counter() - t0
+            if term or trunc:
+                self.follower.reset()
+                self.ends += 1
+            self.k += 1
+
+    @property
+    def rate(self) -> float:
+        return self.k / self.busy
+
+    @property
+    def starts_per_1k(self) -> float:
+        return 1000.0 * self.ends / self.k
+
+
+class _TrainEnvRun:
+    """About `steps` env steps (all of `env`'s envs together: steps // n lockstep steps) of one action stream, played
+    `advance` env steps at a time, timing env.step only (not the route followers that pick the pursuit actions)."""
+
+    def __init__(self, env, reward_fn, stream: str, steps: int, seed: int, yaw_max: float):
+        from socialwm.baselines.route_follower import RouteFollower
+
+        self.env, self.reward_fn, self.stream, self.yaw_max = env, reward_fn, stream, yaw_max
+        self.followers = [RouteFollower(env.sim_cfg.robot) for _ in range(env.n)]
+        self.rand = np.random.default_rng(seed).integers(0, 4, size=(max(1, steps // env.n), env.n))
+        self.k, self.busy, self.ends = 0, 0.0, 0
+
+    @property
+    def done(self) -> bool:
+        return self.k >= len(self.rand)
+
+    def advance(self, m: int) -> None:
+        env = self.env
+        for _ in range(min(max(1, round(m / env.n)), len(self.rand) - self.k)):
+            if self.stream == "pursuit":
+                a = np.array([_discrete_pursuit(f, {"robot_pose": c.physics.pose, "route": c.route, "goal": c.goal},
+                                                self.yaw_max) for f, c in zip(self.followers, env.cores)])
+            else:
+                a = self.rand[self.k]
+            t0 = time.perf_counter()
+            done = env.step(a, self.reward_fn)[2]
+            self.busy += time.perf_counter() - t0
+            for i in np.flatnonzero(done).tolist():
+                self.followers[i].reset()
+                self.ends += 1
+            self.k += 1
+
+    @property
+    def rate(self) -> float:
+        return self.k * self.env.n / self.busy
+
+    @property
+    def starts_per_1k(self) -> float:
+        return 1000.0 * self.ends / (self.k * self.env.n)
 
 
 def rl_env_section(r: dict) -> list[str]:
@@ -205,7 +263,9 @@ def rl_env_section(r: dict) -> list[str]:
             "streams: route pursuit (the route follower's commands as discrete actions: its episodes end at the goal "
             "within a few dozen steps, so episode starts weigh more) and uniform random (its episodes end on a "
             "contact or at the step limit: mostly steps; the last column counts each env's episode starts); "
-            f"{r['steps']} steps, interleaved, median of {r['runs']} rounds, "
+            f"{r['steps']} steps, "
+            + (f"the envs taking turns of {r['block']} env steps, " if "block" in r else "interleaved, ")
+            + f"median of {r['runs']} rounds, "
             "timing the envs' own calls (steps and episode starts, not the route follower picking the actions), "
             "every env warmed first (one untimed episode start per scene, the pedestrians' ORCA simulators for every "
             "pedestrian count, and the scenes' anchor-to-anchor pedestrian routes: its robot physics, ORCA obstacle "

@@ -56,3 +56,26 @@ def test_rl_env_section_counts_each_envs_episode_starts_and_reads_an_older_bench
     assert "Falcon reward + privileged targets | 3100.0 | 3.10 | 2.5 |" in text
     older = "\n".join(rl_env_section(_rl_env()))                       # no counts: a dash
     assert "| uniform random | RGB env 128x128 | 1000.0 | 1.00 | - |" in older
+
+
+def test_rl_env_runs_take_turns_until_each_has_played_its_steps():
+    from socialwm.bench import _take_turns
+
+    class Run:
+        def __init__(self, name, steps):
+            self.name, self.steps, self.k = name, steps, 0
+
+        @property
+        def done(self):
+            return self.k >= self.steps
+
+        def advance(self, m):
+            if not self.done:
+                order.append(self.name)
+            self.k = min(self.steps, self.k + m)
+
+    order = []
+    runs = [Run("a", 300), Run("b", 100), Run("c", 200)]
+    _take_turns(runs, 100)
+    assert [r.k for r in runs] == [300, 100, 200]
+    assert order == ["a", "b", "c", "c", "a", "a"]           # the first to go rotates (b, then c lead turns 2, 3)
