@@ -20,7 +20,16 @@ from socialwm.encoders.config import EncoderConfig
 from socialwm.latent.ablation import run_latent_ablation
 from socialwm.latent.config import LatentAblationConfig
 from socialwm.latent.lewm import LeWM, load_lewm, train_lewm
-from socialwm.latent.probe import _Ridge, cosine_cost, fit_ridge_cv, goal_ranking, r2_score, relative_motion, wrap_angle
+from socialwm.latent.probe import (
+    _Ridge,
+    cosine_cost,
+    err_at_min_spread,
+    fit_ridge_cv,
+    goal_ranking,
+    r2_score,
+    relative_motion,
+    wrap_angle,
+)
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -107,6 +116,16 @@ def test_err_at_min_and_regret_on_a_hand_made_case():
     cand = np.array([[[0.0, 1.0, 0.0], [3.0, 0.1, 0.0], [-1.0, 0.0, 0.0]]])
     cost = cosine_cost(goal, cand)
     assert np.argmin(cost[0]) == 1 and cost[0, 2] == pytest.approx(1.0)
+
+
+def test_err_at_min_spread_splits_the_mean_into_near_and_far_picks():
+    err = np.array([0.0, 0.1, 0.2, 0.3, 1.5, 3.0, 0.4, 0.5])            # two look-alike picks far away
+    s = err_at_min_spread(err)
+    assert s["err_at_min_median_m"] == pytest.approx(0.35)
+    assert s["far_pick_share"] == pytest.approx(0.25)
+    assert s["far_pick_mean_m"] == pytest.approx(4.5 / 8)                  # their part of the mean (0.75 m)
+    assert err.mean() - s["far_pick_mean_m"] == pytest.approx(1.5 / 8)     # what the near picks add
+    assert err_at_min_spread(err, far_m=5.0)["far_pick_share"] == 0.0
 
 
 # ------------------------------------------------------------------------------------------

@@ -222,7 +222,8 @@ def test_ablation_files_render_in_their_tables(tree, tmp_path):
                                                                          "Final Position", "Position Subgoal")}))
     lat = {"R2_x": 0.5, "R2_y": 0.25, "R2_yaw": 0.75, "err_at_min_m": 0.4, "regret_m": 0.1,
            "ci95": {"R2_x": [0.4, 0.6]}, "n_pairs": 10, "n_goals": 3}
-    (abl / "latent.json").write_text(json.dumps({"EfficientNet-Lite0-Patch": lat, "LeWM-CLS": lat}))
+    spread = {"err_at_min_median_m": 0.25, "far_pick_share": 0.15, "far_pick_mean_m": 0.28, "far_pick_m": 1.0}
+    (abl / "latent.json").write_text(json.dumps({"EfficientNet-Lite0-Patch": dict(lat, **spread), "LeWM-CLS": lat}))
     text = build(root, fresh_reports(rep, tmp_path / "reports"), BARE)
     tabs = tables(text)
     plan = row(tabs['Planners (paper Table "planners")'], "Diffusion Policy")
@@ -236,6 +237,9 @@ def test_ablation_files_render_in_their_tables(tree, tmp_path):
     eff = row(latent, "EfficientNet-Lite0-Patch")
     assert eff["R²_x"] == "0.50 [0.40, 0.60]" and eff["Err@Min m"] == "0.400" and eff["paper: R²_x"] == "-"
     assert row(latent, "DINOv2-Patch")["R²_x"] == "not run"      # the paper's row we did not measure
+    # what makes up Err@Min, for the row that has it (LeWM-CLS's entry is an older file's: none)
+    assert "EfficientNet-Lite0-Patch median 0.25 m, 15% over 1 m adding 0.28 m." in text
+    assert "LeWM-CLS median" not in text
     assert "ablations/planners.json` does not exist" not in text
 
 

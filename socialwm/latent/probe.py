@@ -83,6 +83,19 @@ def goal_ranking(cost: np.ndarray, dist_m: np.ndarray, valid: np.ndarray | None 
     return {"err_at_min_m": err, "oracle_m": oracle, "regret_m": err - oracle}
 
 
+FAR_PICK_M = 1.0       # a lowest-cost candidate this far from its goal is a look-alike view elsewhere in the scene
+
+
+def err_at_min_spread(err_at_min_m: np.ndarray, far_m: float = FAR_PICK_M) -> dict[str, float]:
+    """What makes up Err@Min's mean over goals: its median, the share of goals whose lowest-cost candidate lies
+    more than far_m from the goal (`far_pick_share`), and those goals' part of the mean (`far_pick_mean_m`: their
+    errors summed over all goals, so err_at_min_m's mean minus it is what the nearer picks contribute)."""
+    e = np.asarray(err_at_min_m, np.float64)
+    far = e > far_m
+    return {"err_at_min_median_m": float(np.median(e)), "far_pick_share": float(far.mean()),
+            "far_pick_mean_m": float(e[far].sum() / len(e)), "far_pick_m": float(far_m)}
+
+
 def cosine_cost(goal: np.ndarray, cand: np.ndarray) -> np.ndarray:
     """Minus the cosine similarity of flattened latents: goal (G, F), cand (G, K, F) -> (G, K)."""
     g = goal / np.maximum(np.linalg.norm(goal, axis=-1, keepdims=True), 1e-12)
@@ -305,8 +318,8 @@ def evaluate_representation(name: str, features_fn: FeaturesFn, probe_set: Probe
     """Score one representation on the fixed pairs and goals.
 
     features_fn: global frame ids (n,) -> latents (n, ...) (flattened here). Returns
-    {R2_x, R2_y, R2_yaw, err_at_min_m, regret_m, oracle_m, ci95: {same keys: [lo, hi]}, n_pairs,
-    n_train_pairs, n_goals, feature_dim, probe: {kernel, pair_features, alpha: {x, y, yaw}}}."""
+    {R2_x, R2_y, R2_yaw, err_at_min_m, regret_m, oracle_m, err_at_min_spread's keys, ci95: {same keys: [lo, hi]},
+    n_pairs, n_train_pairs, n_goals, feature_dim, probe: {kernel, pair_features, alpha: {x, y, yaw}}}."""
     ids = probe_set.frame_ids()
     feats = np.asarray(features_fn(ids), dtype=np.float32).reshape(len(ids), -1)
     if not np.isfinite(feats).all():
@@ -324,6 +337,7 @@ def evaluate_representation(name: str, features_fn: FeaturesFn, probe_set: Probe
     rank = goal_ranking(cost, ps.cand_dist_m, ps.cand_valid)
     out = {f"R2_{c}": float(r2[k]) for k, c in enumerate(COMPONENTS)}
     out.update({key: float(rank[key].mean()) for key in ("err_at_min_m", "regret_m", "oracle_m")})
+    out.update(err_at_min_spread(rank["err_at_min_m"]))
     ci = {f"R2_{c}": [float(r2_ci[k, 0]), float(r2_ci[k, 1])] for k, c in enumerate(COMPONENTS)}
     for key in ("err_at_min_m", "regret_m"):
         ci[key] = list(bootstrap_ci(rank[key], n_boot=cfg.bootstrap, seed=cfg.seed))

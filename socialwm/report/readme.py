@@ -402,7 +402,21 @@ def latent_table(root: Path, abl: dict | None) -> list[str]:
     lines += ([_not_run_line(root, "latent"), ""] if abl is None else [f"Ours: {_meta_line(abl['meta'])}.", ""])
     lines += [compare_table(["representation"], ["R²_x", "R²_y", "R²_yaw", "Err@Min m", "Regret m"],
                             ["R²_x", "R²_y", "R²_yaw", "Err@Min m", "Regret m"], rows), ""]
+    lines += latent_spread_lines(abl["rows"] if abl else {})
     return lines + (_meta_notes(abl["meta"]) if abl else [])
+
+
+def latent_spread_lines(rows: dict) -> list[str]:
+    """One line on what makes up each row's Err@Min (socialwm.latent.probe.err_at_min_spread); none for an
+    older ablation file without it."""
+    parts = [f"{name} median {m['err_at_min_median_m']:.2f} m, {100 * m['far_pick_share']:.0f}% over "
+             f"{m['far_pick_m']:g} m adding {m['far_pick_mean_m']:.2f} m" for name, m in rows.items()
+             if m and "far_pick_share" in m]
+    if not parts:
+        return []
+    return ["Err@Min is a mean over the goals; its median, and the goals whose lowest-cost candidate lies far from "
+            "the goal (a look-alike view elsewhere in the scene) with what they add to the mean: "
+            + "; ".join(parts) + ".", ""]
 
 
 def setting_section(profile: str, run: dict, stats: dict, manifest: dict, wm_cfg: dict, wm_params: int,
