@@ -10,6 +10,7 @@ import dataclasses
 import importlib.util
 import os
 import statistics
+import sys
 import time
 from pathlib import Path
 
@@ -493,6 +494,19 @@ def closed_loop_section(closed: dict) -> list[str]:
             ""]
 
 
+class _Progress:
+    """One line on stderr as each benchmark section starts: its number, name and the minutes so far (the full
+    bench runs about a quarter of an hour on 2 cores, and writes bench.md at the end)."""
+
+    def __init__(self, sections: int):
+        self.t0, self.k, self.n = time.perf_counter(), 0, sections
+
+    def __call__(self, what: str) -> None:
+        self.k += 1
+        print(f"bench [{self.k}/{self.n}] {what} ({(time.perf_counter() - self.t0) / 60:.1f} min so far)",
+              file=sys.stderr, flush=True)
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description="Social-WM benchmarks")
     parser.add_argument("--profile", default="default")
@@ -526,18 +540,24 @@ def main(argv=None):
     sizes = sorted({default_size, 128, 224})
     cores = os.cpu_count() or 1
 
+    progress = _Progress(7)
+    progress(f"simulator at {', '.join(f'{s}x{s}' for s in sizes)}")
     sim_rows = [bench_sim(sim_cfg, s, args.steps, args.repeats) for s in sizes]
+    progress("collection loop at 224x224")
     coll_224 = bench_sim(sim_cfg, 224, args.steps, args.repeats, collect_cfg=collect_cfg)
+    progress("learned baselines' training env against the RGB env")
     rl_env = bench_rl_env(sim_cfg, params["rl"], args.steps, args.repeats, lockstep=params["train_rl"].envs)
     projected_h = PAPER_TRANSITIONS / (coll_224["steps_per_s"] * min(cores, 2)) / 3600
 
     enc_rows = []
+    progress("frozen encoder")
     try:
         enc_rows = bench_encoders(dataclasses.replace(params["encoder"], name="efficientnet_lite0"),
                                   sorted({params["encoder"].image_size, 224}))
     except ImportError as err:  # encoders not in this checkout
         print(f"skipping encoder benchmark: {err}")
 
+    progress("frozen encoder per CPU runtime")
     runtime_rows = bench_encoder_runtimes(dataclasses.replace(params["encoder"], name="efficientnet_lite0"),
                                           repeats=args.repeats)
     goals = {128: 800, 224: 250}
@@ -567,6 +587,7 @@ def main(argv=None):
             lines += [f"Encoding this profile's {frames} collected frames at {own[0]['size']}x{own[0]['size']} "
                       f"takes about **{minutes:.1f} min** at that rate (goal for the default profile: at most 10).", ""]
     lines += encoder_runtimes_section(runtime_rows)
+    progress("planning step")
     planner = bench_planner(params, Path(args.artifacts) / args.profile, 40 if args.quick else 200,
                             args.repeats)
     if planner:
@@ -574,6 +595,7 @@ def main(argv=None):
     else:
         lines += ["## Social-WM planning step", "", "Skipped: run stages 03 and 04 first (make train_cvae).", ""]
     batch = args.batch or (params["eval"].batch_episodes if params["eval"].batch_episodes > 1 else 8)
+    progress(f"closed-loop throughput, 1 and {batch} episodes in lockstep")
     closed_loop = bench_closed_loop(params, Path(args.artifacts) / args.profile, batch, 1 if args.quick else 3,
                                     20 if args.quick else 50)
     lines += closed_loop_section(closed_loop)

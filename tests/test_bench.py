@@ -79,3 +79,21 @@ def test_rl_env_runs_take_turns_until_each_has_played_its_steps():
     _take_turns(runs, 100)
     assert [r.k for r in runs] == [300, 100, 200]
     assert order == ["a", "b", "c", "c", "a", "a"]           # the first to go rotates (b, then c lead turns 2, 3)
+
+
+def test_quick_bench_writes_every_section_and_reports_progress(tmp_path, capsys):
+    import json
+
+    from socialwm.bench import main
+
+    main(["--profile", "test", "--quick", "--reports", str(tmp_path / "reports"),
+          "--artifacts", str(tmp_path / "none")])
+    err = capsys.readouterr().err
+    assert "bench [1/7] simulator" in err and "bench [7/7] closed-loop throughput" in err
+    text = (tmp_path / "reports" / "test" / "bench.md").read_text()
+    for section in ("## Simulator", "## Learned baselines' training env", "## Frozen encoder per CPU runtime",
+                    "## Social-WM planning step", "## Closed-loop throughput"):
+        assert section in text
+    assert "the envs taking turns of 96 env steps" in text
+    rl = json.loads((tmp_path / "reports" / "test" / "bench.json").read_text())["rl_env"]
+    assert rl["block"] == 96 and rl["pursuit_ratio_falcon_lockstep"] > 0
