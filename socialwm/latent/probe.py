@@ -83,7 +83,7 @@ def goal_ranking(cost: np.ndarray, dist_m: np.ndarray, valid: np.ndarray | None 
     return {"err_at_min_m": err, "oracle_m": oracle, "regret_m": err - oracle}
 
 
-FAR_PICK_M = 1.0       # a lowest-cost candidate this far from its goal is a look-alike view elsewhere in the scene
+FAR_PICK_M = 1.0       # a lowest-cost candidate this far from its goal: a look-alike view, not a near one
 
 
 def err_at_min_spread(err_at_min_m: np.ndarray, far_m: float = FAR_PICK_M) -> dict[str, float]:

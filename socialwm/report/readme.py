@@ -415,7 +415,7 @@ def latent_spread_lines(rows: dict) -> list[str]:
     if not parts:
         return []
     return ["Err@Min is a mean over the goals; its median, and the goals whose lowest-cost candidate lies far from "
-            "the goal (a look-alike view elsewhere in the scene) with what they add to the mean: "
+            "the goal (a look-alike view, not a near one) with what they add to the mean: "
             + "; ".join(parts) + ".", ""]
 
 
