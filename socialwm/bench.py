@@ -154,29 +154,47 @@ def _take_turns(runs: list, block: int) -> None:
         turn += 1
 
 
-class _RGBEnvRun:
-    """`steps` env steps of the RGB env (SocialNavEnv, eval mode) on one action stream, played `advance` env steps
-    at a time; rate: env steps per second of the env's own calls (step and episode starts)."""
+class _EnvRun:
+    """A timed run of `calls` calls of `n` env steps each (a lockstep step of n envs, or one env's step), played
+    `advance` env steps at a time; busy: seconds in the env's own calls, ends: episodes that ended."""
+
+    def __init__(self, n: int, calls: int):
+        self.n, self.calls = n, calls
+        self.k, self.busy, self.ends = 0, 0.0, 0
+
+    @property
+    def done(self) -> bool:
+        return self.k >= self.calls
+
+    @property
+    def rate(self) -> float:
+        """Env steps per second (all n envs together)."""
+        return self.k * self.n / self.busy
+
+    @property
+    def starts_per_1k(self) -> float:
+        return 1000.0 * self.ends / (self.k * self.n)
+
+
+class _RGBEnvRun(_EnvRun):
+    """`steps` env steps of the RGB env (SocialNavEnv, eval mode) on one action stream, timing the env's own calls
+    (step and episode starts)."""
 
     def __init__(self, cfg, table, yaw_max: float, stream: str, steps: int, seed: int):
         from socialwm.baselines.route_follower import RouteFollower
         from socialwm.sim.env import SocialNavEnv
 
-        self.table, self.yaw_max, self.stream, self.steps = table, yaw_max, stream, steps
+        super().__init__(1, steps)
+        self.table, self.yaw_max, self.stream = table, yaw_max, stream
         self.rand = np.random.default_rng(seed).integers(0, 4, size=steps).tolist()
         self.follower, self.rng = RouteFollower(cfg.robot), np.random.default_rng(seed)
         self.env = SocialNavEnv(cfg, mode="eval")
         _warm([self.env.core], 8)
         _, self.info = self.env.reset(seed=seed, options={"scene_index": int(self.rng.integers(8))})
-        self.k, self.busy, self.ends = 0, 0.0, 0
-
-    @property
-    def done(self) -> bool:
-        return self.k >= self.steps
 
     def advance(self, m: int) -> None:
         env, table, rng = self.env, self.table, self.rng
-        for _ in range(min(m, self.steps - self.k)):
+        for _ in range(min(m, self.calls - self.k)):
             a = _discrete_pursuit(self.follower, self.info, self.yaw_max) if self.stream == "pursuit" \
                 else self.rand[self.k]
             t0 = time.perf_counter()
@@ -189,34 +207,22 @@ class _RGBEnvRun:
                 self.ends += 1
             self.k += 1
 
-    @property
-    def rate(self) -> float:
-        return self.k / self.busy
 
-    @property
-    def starts_per_1k(self) -> float:
-        return 1000.0 * self.ends / self.k
-
-
-class _TrainEnvRun:
-    """About `steps` env steps (all of `env`'s envs together: steps // n lockstep steps) of one action stream, played
-    `advance` env steps at a time, timing env.step only (not the route followers that pick the pursuit actions)."""
+class _TrainEnvRun(_EnvRun):
+    """About `steps` env steps (all of `env`'s envs together: steps // n lockstep steps) of one action stream,
+    timing env.step only (not the route followers that pick the pursuit actions)."""
 
     def __init__(self, env, reward_fn, stream: str, steps: int, seed: int, yaw_max: float):
         from socialwm.baselines.route_follower import RouteFollower
 
+        super().__init__(env.n, max(1, steps // env.n))
         self.env, self.reward_fn, self.stream, self.yaw_max = env, reward_fn, stream, yaw_max
         self.followers = [RouteFollower(env.sim_cfg.robot) for _ in range(env.n)]
-        self.rand = np.random.default_rng(seed).integers(0, 4, size=(max(1, steps // env.n), env.n))
-        self.k, self.busy, self.ends = 0, 0.0, 0
-
-    @property
-    def done(self) -> bool:
-        return self.k >= len(self.rand)
+        self.rand = np.random.default_rng(seed).integers(0, 4, size=(self.calls, env.n))
 
     def advance(self, m: int) -> None:
         env = self.env
-        for _ in range(min(max(1, round(m / env.n)), len(self.rand) - self.k)):
+        for _ in range(min(max(1, round(m / env.n)), self.calls - self.k)):
             if self.stream == "pursuit":
                 a = np.array([_discrete_pursuit(f, {"robot_pose": c.physics.pose, "route": c.route, "goal": c.goal},
                                                 self.yaw_max) for f, c in zip(self.followers, env.cores)])
@@ -229,14 +235,6 @@ class _TrainEnvRun:
                 self.followers[i].reset()
                 self.ends += 1
             self.k += 1
-
-    @property
-    def rate(self) -> float:
-        return self.k * self.env.n / self.busy
-
-    @property
-    def starts_per_1k(self) -> float:
-        return 1000.0 * self.ends / (self.k * self.env.n)
 
 
 def rl_env_section(r: dict) -> list[str]:
